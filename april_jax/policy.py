@@ -1,0 +1,122 @@
+"""Policies: a one-hidden-layer tanh network over a flat parameter vector.
+
+    o(x) = b2 + sum_h W2[h] tanh(b1[h] + sum_i W1[i, h] x[i])
+
+The paper's nets have 2 inputs and 1 output: 9 hidden units for mountain car
+(37 parameters), 99 for cancer (397). The raw output ``o`` is mapped to a
+physical action by the environment (``env.action_from_output``).
+
+Flat layout (row-major), ``n = I*H + H + H*O + O``::
+
+    theta = [W1 (I, H) | b1 (H,) | W2 (H, O) | b2 (O,)]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from envs.base import check_positive_int
+
+
+class MLPWeights(NamedTuple):
+    """The unflattened weights; leading axes of ``theta`` are kept."""
+
+    w1: jax.Array  # (..., I, H)
+    b1: jax.Array  # (..., H)
+    w2: jax.Array  # (..., H, O)
+    b2: jax.Array  # (..., O)
+
+
+@dataclasses.dataclass(frozen=True)
+class MLPPolicy:
+    """A static description of the network; hashable, so a valid jit static arg.
+
+    Attributes:
+      num_inputs: I, the policy's inputs (scaled to [-1, 1] by the env).
+      num_hidden: H, tanh hidden units.
+      num_outputs: O, raw outputs (1 for both paper tasks).
+    """
+
+    num_inputs: int
+    num_hidden: int
+    num_outputs: int = 1
+
+    def __post_init__(self):
+        for name in ("num_inputs", "num_hidden", "num_outputs"):
+            check_positive_int(name, getattr(self, name), "MLPPolicy")
+
+    @classmethod
+    def for_env(cls, env, num_hidden: int | None = None) -> "MLPPolicy":
+        """The paper's network for ``env`` (its ``default_hidden`` units)."""
+        hidden = env.default_hidden if num_hidden is None else num_hidden
+        return cls(env.obs_dim, hidden, env.action_dim)
+
+    @property
+    def num_params(self) -> int:
+        i, h, o = self.num_inputs, self.num_hidden, self.num_outputs
+        return i * h + h + h * o + o
+
+    def init(self, key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
+        """theta ~ N(0, I), shape ``shape + (num_params,)`` (SPEC §1)."""
+        return jax.random.normal(key, (*shape, self.num_params), jnp.float32)
+
+    def check_theta(self, theta, where: str = "MLPPolicy") -> None:
+        """Raise ``ValueError`` if the last axis of ``theta`` is not ``num_params``."""
+        shape = jnp.shape(theta)
+        if len(shape) == 0 or shape[-1] != self.num_params:
+            raise ValueError(
+                f"{where}: theta must have last axis num_params={self.num_params} "
+                f"(I={self.num_inputs}, H={self.num_hidden}, O={self.num_outputs}), "
+                f"got shape {shape}"
+            )
+
+    def unflatten(self, theta: jax.Array) -> MLPWeights:
+        """Split ``theta`` (..., n) into weights with the same leading axes."""
+        i, h, o = self.num_inputs, self.num_hidden, self.num_outputs
+        lead = theta.shape[:-1]
+        cuts = [i * h, i * h + h, i * h + h + h * o]
+        w1, b1, w2, b2 = jnp.split(theta, cuts, axis=-1)
+        return MLPWeights(
+            w1.reshape(*lead, i, h), b1, w2.reshape(*lead, h, o), b2
+        )
+
+    def flatten(self, weights: MLPWeights) -> jax.Array:
+        """Inverse of ``unflatten``."""
+        lead = weights.b1.shape[:-1]
+        return jnp.concatenate(
+            [weights.w1.reshape(*lead, -1), weights.b1,
+             weights.w2.reshape(*lead, -1), weights.b2], axis=-1)
+
+    def apply(self, theta: jax.Array, x: jax.Array) -> jax.Array:
+        """Raw outputs for inputs ``x`` (..., I) of one policy ``theta`` (n,).
+
+        Returns shape (..., O).
+        """
+        wt = self.unflatten(theta)
+        hidden = jnp.tanh(x @ wt.w1 + wt.b1)
+        return hidden @ wt.w2 + wt.b2
+
+    def apply_batch(self, weights: MLPWeights, x: jax.Array) -> jax.Array:
+        """Raw outputs of B policies, one input each (the rollout's hot loop).
+
+        Args:
+          weights: unflattened weights with one leading batch axis B
+            (``unflatten`` of a (B, n) array; unflatten once, outside loops).
+          x: (B, I) inputs.
+        Returns:
+          (B, O) outputs. Written with broadcasts and minor-axis sums over a
+          flat batch rather than batched matmuls or a (P, K, ...) layout: with
+          2 inputs and 1 output that is what vectorises best on a CPU, by a
+          factor of about 6 (see benchmarks/throughput_rollout.py).
+        """
+        pre = weights.b1
+        for i in range(self.num_inputs):
+            pre = pre + x[:, i, None] * weights.w1[:, i, :]
+        hidden = jnp.tanh(pre)  # (B, H)
+        outs = [jnp.sum(hidden * weights.w2[:, :, j], axis=-1)
+                for j in range(self.num_outputs)]
+        return jnp.stack(outs, axis=-1) + weights.b2

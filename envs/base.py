@@ -1,0 +1,167 @@
+"""The environment contract shared by every april-jax task.
+
+An environment is a frozen, hashable description object (no arrays inside, so
+it can be a static argument of ``jax.jit``) with pure functions
+
+    reset(key, params)                 -> StepResult
+    step(key, state, action, params)   -> StepResult
+
+key first, params last (the gymnax convention). ``params`` is a registered
+pytree dataclass: fields that fix a shape or a loop length (the horizon) are
+static metadata, everything else (physical constants, noise) is a leaf that a
+study may ``vmap`` over. There is no auto-reset: once ``done`` is true the
+trajectory has ended and every later step is masked out by the rollout.
+
+Besides the dynamics an environment declares what the rest of APRIL needs:
+
+* ``policy_input(obs, params)``: the policy's inputs, scaled to [-1, 1];
+* ``action_from_output(output)``: the map from the network's raw output to a
+  physical action (SPEC §5);
+* ``sensorimotor(obs, action, params)``: the step's sensorimotor vector, each
+  coordinate scaled to [-1, 1] (SPEC §2);
+* ``outcome(states, final, params)``: a named summary of one trajectory, built
+  from its per-step states, with what the expert and the metric need;
+* ``prefers(a, b)``: the emulated expert, true where outcome ``a`` is strictly
+  better than outcome ``b``;
+* ``metric(outcome)``: the reported performance of a trajectory (lower is
+  better for both paper tasks), and ``success(outcome)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import numbers
+from typing import Any, Generic, NamedTuple, TypeVar
+
+import jax
+import numpy as np
+
+State = TypeVar("State")
+Params = TypeVar("Params")
+Outcome = TypeVar("Outcome")
+
+
+class StepResult(NamedTuple, Generic[State]):
+    """What ``reset`` and ``step`` return.
+
+    Attributes:
+      obs: the observation the policy sees next (physical units), shape (obs_dim,).
+      state: the full environment state.
+      done: true once the trajectory has ended (absorbing).
+    """
+
+    obs: jax.Array
+    state: Any
+    done: jax.Array
+
+
+def pytree_dataclass(cls):
+    """A frozen dataclass registered as a pytree.
+
+    Fields declared with ``static_field()`` are treedef metadata (hashable,
+    a change retraces); all others are leaves.
+    """
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    return jax.tree_util.register_dataclass(cls)
+
+
+def static_field(**kwargs):
+    """A dataclass field that is static pytree metadata (fixes shapes)."""
+    return dataclasses.field(metadata={"static": True}, **kwargs)
+
+
+def check_concrete(name: str, value: Any, *, minimum: float, strict: bool,
+                   where: str) -> None:
+    """Raise ``ValueError`` if a concrete numeric ``value`` is out of range.
+
+    Tracers and abstract values are skipped: validation happens at the Python
+    boundary, before anything compiles, never inside a traced computation.
+    """
+    if isinstance(value, jax.core.Tracer):
+        return
+    if isinstance(value, numbers.Number) or isinstance(value, (np.ndarray, np.generic)):
+        arr = np.asarray(value, dtype=float)
+    elif isinstance(value, jax.Array):
+        try:
+            arr = np.asarray(value, dtype=float)
+        except Exception as err:  # abstract arrays cannot be read back
+            raise TypeError(f"{where}: {name} must be a number, got {value!r}") from err
+    else:
+        return
+    bad = ~np.isfinite(arr) | ((arr <= minimum) if strict else (arr < minimum))
+    if np.any(bad):
+        op = ">" if strict else ">="
+        raise ValueError(
+            f"{where}: {name} must be finite and {op} {minimum}, got {value!r}"
+        )
+
+
+def check_positive_int(name: str, value: Any, where: str) -> None:
+    """Raise ``ValueError`` unless ``value`` is a Python int >= 1."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{where}: {name} must be an integer >= 1, got {value!r}")
+
+
+class Environment(Generic[State, Params, Outcome]):
+    """Base class of the contract; subclasses are frozen dataclasses."""
+
+    #: registry name, e.g. "mountain_car"
+    name: str = ""
+    #: length of the observation (= number of policy inputs)
+    obs_dim: int = 0
+    #: length of the sensorimotor vector of a step
+    sensorimotor_dim: int = 0
+    #: length of the physical action vector (1 for both paper tasks)
+    action_dim: int = 1
+    #: hidden units of the paper's policy network for this task
+    default_hidden: int = 0
+    #: True if ``step`` draws random numbers (the paper then uses K = 11)
+    stochastic: bool = False
+
+    def default_params(self) -> Params:
+        raise NotImplementedError
+
+    def horizon(self, params: Params) -> int:
+        """Maximal number of steps of a trajectory (static)."""
+        raise NotImplementedError
+
+    def reset(self, key: jax.Array, params: Params) -> StepResult:
+        raise NotImplementedError
+
+    def step(self, key: jax.Array, state: State, action: jax.Array,
+             params: Params) -> StepResult:
+        raise NotImplementedError
+
+    def policy_input(self, obs: jax.Array, params: Params) -> jax.Array:
+        raise NotImplementedError
+
+    def action_from_output(self, output: jax.Array) -> jax.Array:
+        raise NotImplementedError
+
+    def sensorimotor(self, obs: jax.Array, action: jax.Array,
+                     params: Params) -> jax.Array:
+        raise NotImplementedError
+
+    def outcome(self, states: State, final: State, params: Params) -> Outcome:
+        raise NotImplementedError
+
+    def prefers(self, a: Outcome, b: Outcome) -> jax.Array:
+        raise NotImplementedError
+
+    def metric(self, outcome: Outcome) -> jax.Array:
+        raise NotImplementedError
+
+    def success(self, outcome: Outcome) -> jax.Array:
+        raise NotImplementedError
+
+    def check_params(self, params: Params) -> None:
+        """Validate concrete parameter values; raise ``ValueError`` if bad."""
+
+    def check_action(self, action: Any) -> None:
+        """Validate an action's shape (Python level, before compiling)."""
+        shape = np.shape(action)
+        if shape not in ((), (self.action_dim,)):
+            raise ValueError(
+                f"{self.name}.step: action must be a scalar or have shape "
+                f"({self.action_dim},), got shape {shape}"
+            )

@@ -1,0 +1,202 @@
+"""Cancer treatment (Zhao et al. 2009, via Fürnkranz et al. 2012), as SPEC §5 fixes it.
+
+Tumour size M, toxicity W, dose D in [0, 1], monthly steps, ``horizon`` months,
+start M = 1.3, W = 0:
+
+    M' = max(0, M + [0.15 max(W, W0) - 1.2 (D - 0.5) + eps_M] * 1(M > 0))
+    W' = max(0, W + 0.1 max(M, M0) + 1.2 (D - 0.5) + eps_W)
+    eps ~ N(0, noise_std^2), independent per equation and month.
+
+The indicator multiplies the whole tumour increment: a cured patient does not
+relapse. Death: hazard lambda = exp(-4 + M + W); the probability of dying in a
+month is 1 - exp(-(lambda_t + lambda_{t+1}) / 2) (trapezoid rule).
+
+Death ends the patient, not the arithmetic (SPEC §5): ``done`` turns true and
+stays true, ``alive`` and ``months_lived`` are frozen, but tumour and toxicity
+keep following the dynamics (under the policy's doses) until the horizon, so
+the metric's month-``horizon`` M + W is defined for every trajectory. The
+rollout masks the steps after death out of the behaviour vector. At the
+horizon the state is frozen.
+
+Expert: a survivor beats a dead patient; two survivors compare by final M + W
+(smaller wins); two dead patients compare by month of death (later wins).
+Metric: final M + W (lower is better); success: M + W < 0.1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from envs.base import (
+    Environment,
+    StepResult,
+    check_concrete,
+    check_positive_int,
+    pytree_dataclass,
+    static_field,
+)
+
+
+@pytree_dataclass
+class CancerParams:
+    """Model constants and noise (leaves), horizon in months (static)."""
+
+    noise_std: float = 0.0
+    tumor0: float = 1.3
+    toxicity0: float = 0.0
+    tumor_growth: float = 0.15
+    toxicity_growth: float = 0.1
+    dose_effect: float = 1.2
+    hazard_intercept: float = -4.0
+    state_bound: float = 5.0  # scaling bound of M and W for the policy and behaviour
+    horizon: int = static_field(default=12)
+
+    def __post_init__(self):
+        check_positive_int("horizon", self.horizon, "CancerParams")
+        check_concrete("noise_std", self.noise_std, minimum=0.0, strict=False,
+                       where="CancerParams")
+        check_concrete("state_bound", self.state_bound, minimum=0.0, strict=True,
+                       where="CancerParams")
+        for name in ("tumor0", "toxicity0"):
+            check_concrete(name, getattr(self, name), minimum=0.0, strict=False,
+                           where="CancerParams")
+
+
+@pytree_dataclass
+class CancerState:
+    tumor: jax.Array  # M >= 0
+    toxicity: jax.Array  # W >= 0
+    alive: jax.Array  # bool
+    month: jax.Array  # int32, months elapsed
+    months_lived: jax.Array  # int32, months survived (frozen at death)
+    done: jax.Array  # bool: dead or horizon reached
+
+
+class CancerOutcome(NamedTuple):
+    """Summary of one trajectory for the expert and the metric."""
+
+    alive: jax.Array  # bool, survived the horizon
+    months_lived: jax.Array  # int32
+    final_sum: jax.Array  # float, M + W at the horizon (dynamics run past death)
+
+
+def death_probability(tumor_before, toxicity_before, tumor_after, toxicity_after,
+                      hazard_intercept=-4.0):
+    """1 - exp(-(lambda_t + lambda_{t+1}) / 2), lambda = exp(c + M + W)."""
+    lam0 = jnp.exp(hazard_intercept + tumor_before + toxicity_before)
+    lam1 = jnp.exp(hazard_intercept + tumor_after + toxicity_after)
+    return 1.0 - jnp.exp(-0.5 * (lam0 + lam1))
+
+
+@dataclasses.dataclass(frozen=True)
+class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
+    """The cancer treatment task. Stateless, hashable: a valid static jit argument."""
+
+    name: str = "cancer"
+    obs_dim: int = 2
+    sensorimotor_dim: int = 3
+    action_dim: int = 1
+    default_hidden: int = 99
+    stochastic: bool = True
+
+    def default_params(self) -> CancerParams:
+        return CancerParams()
+
+    def horizon(self, params: CancerParams) -> int:
+        return params.horizon
+
+    def check_params(self, params: CancerParams) -> None:
+        if not isinstance(params, CancerParams):
+            raise TypeError(f"cancer: params must be CancerParams, got {type(params).__name__}")
+        CancerParams.__post_init__(params)
+
+    def _obs(self, state: CancerState) -> jax.Array:
+        return jnp.stack([state.tumor, state.toxicity], axis=-1)
+
+    def reset(self, key: jax.Array, params: CancerParams) -> StepResult:
+        del key  # deterministic start
+        state = CancerState(
+            tumor=jnp.asarray(params.tumor0, jnp.float32),
+            toxicity=jnp.asarray(params.toxicity0, jnp.float32),
+            alive=jnp.ones((), bool),
+            month=jnp.zeros((), jnp.int32),
+            months_lived=jnp.zeros((), jnp.int32),
+            done=jnp.zeros((), bool),
+        )
+        return StepResult(self._obs(state), state, state.done)
+
+    def step(self, key: jax.Array, state: CancerState, action: jax.Array,
+             params: CancerParams) -> StepResult:
+        self.check_action(action)
+        k_m, k_w, k_death = jax.random.split(key, 3)
+        dose = jnp.clip(jnp.reshape(action, ()).astype(jnp.float32), 0.0, 1.0)
+        m, w = state.tumor, state.toxicity
+        eps_m = params.noise_std * jax.random.normal(k_m, (), jnp.float32)
+        eps_w = params.noise_std * jax.random.normal(k_w, (), jnp.float32)
+        dm = (params.tumor_growth * jnp.maximum(w, params.toxicity0)
+              - params.dose_effect * (dose - 0.5) + eps_m)
+        m_new = jnp.maximum(0.0, m + jnp.where(m > 0.0, dm, 0.0))
+        w_new = jnp.maximum(0.0, w + params.toxicity_growth * jnp.maximum(m, params.tumor0)
+                            + params.dose_effect * (dose - 0.5) + eps_w)
+        p_death = death_probability(m, w, m_new, w_new, params.hazard_intercept)
+        dies = jax.random.uniform(k_death, (), jnp.float32) < p_death
+        alive = state.alive & ~dies
+        month = state.month + 1
+        new = CancerState(
+            tumor=m_new.astype(jnp.float32),
+            toxicity=w_new.astype(jnp.float32),
+            alive=alive,
+            month=month,
+            months_lived=state.months_lived + alive.astype(jnp.int32),
+            done=~alive | (month >= params.horizon),
+        )
+        # At the horizon everything is frozen; after death only M and W move on.
+        frozen = state.month >= params.horizon
+        new = jax.tree.map(lambda o, n: jnp.where(frozen, o, n), state, new)
+        new = dataclasses.replace(
+            new,
+            alive=new.alive & state.alive,
+            months_lived=jnp.where(state.alive, new.months_lived, state.months_lived),
+            done=new.done | state.done,
+        )
+        return StepResult(self._obs(new), new, new.done)
+
+    def _scale(self, x: jax.Array, params: CancerParams) -> jax.Array:
+        return 2.0 * jnp.clip(x, 0.0, params.state_bound) / params.state_bound - 1.0
+
+    def policy_input(self, obs: jax.Array, params: CancerParams) -> jax.Array:
+        return self._scale(obs, params)
+
+    def action_from_output(self, output: jax.Array) -> jax.Array:
+        return jax.nn.sigmoid(output)
+
+    def sensorimotor(self, obs: jax.Array, action: jax.Array,
+                     params: CancerParams) -> jax.Array:
+        return jnp.concatenate([self._scale(obs, params), 2.0 * action - 1.0], axis=-1)
+
+    def outcome(self, states: CancerState, final: CancerState,
+                params: CancerParams) -> CancerOutcome:
+        del states, params
+        return CancerOutcome(
+            alive=final.alive,
+            months_lived=final.months_lived,
+            final_sum=final.tumor + final.toxicity,
+        )
+
+    def prefers(self, a: CancerOutcome, b: CancerOutcome) -> jax.Array:
+        both = a.alive & b.alive
+        neither = ~a.alive & ~b.alive
+        return jnp.where(
+            both, a.final_sum < b.final_sum,
+            jnp.where(neither, a.months_lived > b.months_lived, a.alive),
+        )
+
+    def metric(self, outcome: CancerOutcome) -> jax.Array:
+        return outcome.final_sum
+
+    def success(self, outcome: CancerOutcome) -> jax.Array:
+        return outcome.final_sum < 0.1

@@ -1,0 +1,165 @@
+"""Mountain car (Sutton & Barto), as SPEC §5 fixes it.
+
+    v' = clip(v + force * a - gravity * cos(3 x), -max_speed, max_speed)
+    x' = x + v'
+    if x' <= min_position:  x' = min_position, v' = 0
+    done when x' >= goal_position or after ``max_steps`` steps.
+
+Deterministic, start (-0.5, 0). The action is the physical acceleration
+a in {-1, 0, 1} (a float); the policy network's output o is squashed by tanh
+and thresholded at +-1/3. The emulated expert prefers the trajectory that
+reaches the top sooner; if neither does, the one whose highest position is
+higher. The reported metric is the number of steps to the top (``max_steps``
+if never).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from envs.base import (
+    Environment,
+    StepResult,
+    check_concrete,
+    check_positive_int,
+    pytree_dataclass,
+    static_field,
+)
+
+
+@pytree_dataclass
+class MountainCarParams:
+    """Physical constants (leaves) and the horizon (static)."""
+
+    force: float = 0.001
+    gravity: float = 0.0025
+    max_speed: float = 0.07
+    min_position: float = -1.2
+    goal_position: float = 0.5
+    start_position: float = -0.5
+    max_steps: int = static_field(default=1000)
+
+    def __post_init__(self):
+        check_positive_int("max_steps", self.max_steps, "MountainCarParams")
+        for name in ("force", "gravity", "max_speed"):
+            check_concrete(name, getattr(self, name), minimum=0.0, strict=True,
+                           where="MountainCarParams")
+
+
+@pytree_dataclass
+class MountainCarState:
+    position: jax.Array
+    velocity: jax.Array
+    time: jax.Array  # int32, steps taken so far
+    done: jax.Array  # bool, goal reached or horizon exhausted
+    reached: jax.Array  # bool, goal reached
+
+
+class MountainCarOutcome(NamedTuple):
+    """Summary of one trajectory for the expert and the metric."""
+
+    reached: jax.Array  # bool
+    steps: jax.Array  # int32, steps to the top (max_steps if never)
+    max_position: jax.Array  # float, highest position visited
+
+
+@dataclasses.dataclass(frozen=True)
+class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOutcome]):
+    """The mountain car task. Stateless, hashable: a valid static jit argument."""
+
+    name: str = "mountain_car"
+    obs_dim: int = 2
+    sensorimotor_dim: int = 3
+    action_dim: int = 1
+    default_hidden: int = 9
+    stochastic: bool = False
+
+    def default_params(self) -> MountainCarParams:
+        return MountainCarParams()
+
+    def horizon(self, params: MountainCarParams) -> int:
+        return params.max_steps
+
+    def check_params(self, params: MountainCarParams) -> None:
+        if not isinstance(params, MountainCarParams):
+            raise TypeError(f"mountain_car: params must be MountainCarParams, got {type(params).__name__}")
+        MountainCarParams.__post_init__(params)
+
+    def _obs(self, state: MountainCarState) -> jax.Array:
+        return jnp.stack([state.position, state.velocity], axis=-1)
+
+    def reset(self, key: jax.Array, params: MountainCarParams) -> StepResult:
+        del key  # deterministic start
+        state = MountainCarState(
+            position=jnp.asarray(params.start_position, jnp.float32),
+            velocity=jnp.zeros((), jnp.float32),
+            time=jnp.zeros((), jnp.int32),
+            done=jnp.zeros((), bool),
+            reached=jnp.zeros((), bool),
+        )
+        return StepResult(self._obs(state), state, state.done)
+
+    def step(self, key: jax.Array, state: MountainCarState, action: jax.Array,
+             params: MountainCarParams) -> StepResult:
+        del key  # deterministic dynamics
+        self.check_action(action)
+        a = jnp.reshape(action, ()).astype(jnp.float32)
+        v = state.velocity + params.force * a - params.gravity * jnp.cos(3.0 * state.position)
+        v = jnp.clip(v, -params.max_speed, params.max_speed)
+        x = state.position + v
+        at_wall = x <= params.min_position
+        x = jnp.where(at_wall, params.min_position, x)
+        v = jnp.where(at_wall, 0.0, v)
+        reached = x >= params.goal_position
+        time = state.time + 1
+        done = reached | (time >= params.max_steps)
+        new = MountainCarState(
+            position=x.astype(jnp.float32), velocity=v.astype(jnp.float32),
+            time=time, done=done, reached=reached,
+        )
+        # Absorbing: once done, nothing changes.
+        new = jax.tree.map(lambda o, n: jnp.where(state.done, o, n), state, new)
+        return StepResult(self._obs(new), new, new.done)
+
+    def policy_input(self, obs: jax.Array, params: MountainCarParams) -> jax.Array:
+        # Known bounds: positions of live states lie in [min_position, goal).
+        lo = jnp.stack([jnp.asarray(params.min_position), -jnp.asarray(params.max_speed)])
+        hi = jnp.stack([jnp.asarray(params.goal_position), jnp.asarray(params.max_speed)])
+        return jnp.clip(2.0 * (obs - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+
+    def action_from_output(self, output: jax.Array) -> jax.Array:
+        o = jnp.tanh(output)
+        return jnp.where(o < -1.0 / 3.0, -1.0, jnp.where(o > 1.0 / 3.0, 1.0, 0.0))
+
+    def sensorimotor(self, obs: jax.Array, action: jax.Array,
+                     params: MountainCarParams) -> jax.Array:
+        return jnp.concatenate([self.policy_input(obs, params), action], axis=-1)
+
+    def outcome(self, states: MountainCarState, final: MountainCarState,
+                params: MountainCarParams) -> MountainCarOutcome:
+        """``states``: per-step states after each step, time on the last axis."""
+        steps = jnp.where(final.reached, final.time, params.max_steps)
+        return MountainCarOutcome(
+            reached=final.reached,
+            steps=steps.astype(jnp.int32),
+            max_position=jnp.maximum(jnp.max(states.position, axis=-1),
+                                     params.start_position),
+        )
+
+    def prefers(self, a: MountainCarOutcome, b: MountainCarOutcome) -> jax.Array:
+        both = a.reached & b.reached
+        neither = ~a.reached & ~b.reached
+        return jnp.where(
+            both, a.steps < b.steps,
+            jnp.where(neither, a.max_position > b.max_position, a.reached),
+        )
+
+    def metric(self, outcome: MountainCarOutcome) -> jax.Array:
+        return outcome.steps.astype(jnp.float32)
+
+    def success(self, outcome: MountainCarOutcome) -> jax.Array:
+        return outcome.reached
