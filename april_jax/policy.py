@@ -14,7 +14,7 @@ Flat layout (row-major), ``n = I*H + H + H*O + O``::
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -100,23 +100,62 @@ class MLPPolicy:
         hidden = jnp.tanh(x @ wt.w1 + wt.b1)
         return hidden @ wt.w2 + wt.b2
 
-    def apply_batch(self, weights: MLPWeights, x: jax.Array) -> jax.Array:
+    def batch_major(self, thetas: jax.Array) -> "BatchWeights":
+        """Unflatten (B, n) parameters with the batch axis *last*.
+
+        Returns :class:`BatchWeights`: one (H, B) array per input for W1,
+        b1 (H, B), one (H, B) array per output for W2, b2 (O, B) — the layout
+        :meth:`apply_batch` wants. Do it once, outside the time loop.
+        """
+        wt = self.unflatten(thetas)
+        return BatchWeights(
+            w1=tuple(wt.w1[:, i, :].T for i in range(self.num_inputs)),
+            b1=wt.b1.T,
+            w2=tuple(wt.w2[:, :, j].T for j in range(self.num_outputs)),
+            b2=wt.b2.T,
+        )
+
+    def apply_batch(self, weights: "BatchWeights", x: Sequence[jax.Array]) -> jax.Array:
         """Raw outputs of B policies, one input each (the rollout's hot loop).
 
         Args:
-          weights: unflattened weights with one leading batch axis B
-            (``unflatten`` of a (B, n) array; unflatten once, outside loops).
-          x: (B, I) inputs.
+          weights: from :meth:`batch_major` (batch axis last).
+          x: the I inputs, each of shape (B,) (or a (B, I) array).
         Returns:
-          (B, O) outputs. Written with broadcasts and minor-axis sums over a
-          flat batch rather than batched matmuls or a (P, K, ...) layout: with
-          2 inputs and 1 output that is what vectorises best on a CPU, by a
-          factor of about 6 (see benchmarks/throughput_rollout.py).
+          (B, O) outputs. Computed as broadcasts and sums with the batch on
+          the minor axis, so every operation vectorises over B rather than
+          over the 9 hidden units; on a CPU this is several times faster than
+          batched matmuls or a (P, K, H) layout (benchmarks/throughput_rollout.py).
         """
+        if not isinstance(x, (tuple, list)):
+            x = [x[:, i] for i in range(self.num_inputs)]
         pre = weights.b1
-        for i in range(self.num_inputs):
-            pre = pre + x[:, i, None] * weights.w1[:, i, :]
-        hidden = jnp.tanh(pre)  # (B, H)
-        outs = [jnp.sum(hidden * weights.w2[:, :, j], axis=-1)
-                for j in range(self.num_outputs)]
-        return jnp.stack(outs, axis=-1) + weights.b2
+        for xi, w in zip(x, weights.w1):
+            pre = pre + xi[None, :] * w
+        hidden = jnp.tanh(pre)  # (H, B)
+        outs = [_sum_rows(hidden * w) for w in weights.w2]
+        return jnp.stack(outs, axis=-1) + weights.b2.T
+
+
+def _sum_rows(x: jax.Array) -> jax.Array:
+    """Sum (H, B) over H as a pairwise tree of elementwise adds.
+
+    Same value as ``jnp.sum(x, axis=0)`` up to rounding order, but XLA's CPU
+    backend fuses it into the surrounding elementwise loop instead of
+    emitting a separate reduction (or dot) kernel per time step — measured
+    1.3x faster on the mountain car rollout.
+    """
+    while x.shape[0] > 1:
+        half = x.shape[0] // 2
+        top = x[:half] + x[half:2 * half]
+        x = top if x.shape[0] % 2 == 0 else jnp.concatenate([top, x[2 * half:]], axis=0)
+    return x[0]
+
+
+class BatchWeights(NamedTuple):
+    """Weights of B policies with the batch axis last (see ``batch_major``)."""
+
+    w1: tuple  # I arrays (H, B)
+    b1: jax.Array  # (H, B)
+    w2: tuple  # O arrays (H, B)
+    b2: jax.Array  # (O, B)

@@ -117,27 +117,32 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
         keys = jax.random.split(key, batch)
     # Internally one flat batch B = P*K (policy-major): on a CPU a flat batch
     # vectorises several times better than (P, K, ...) broadcasting.
-    weights = policy.unflatten(jnp.repeat(thetas, k, axis=0))
+    weights = policy.batch_major(jnp.repeat(thetas, k, axis=0))
 
     reset = jax.vmap(lambda kk: env.reset(kk, params))
     step = jax.vmap(lambda kk, s, a: env.step(kk, s, a, params))
-    policy_input = jax.vmap(lambda o: env.policy_input(o, params))
+    # The policy's inputs as separate (B,) arrays: no (B, I) stack to slice.
+    policy_input = jax.vmap(
+        lambda o: tuple(env.policy_input(o, params)[i] for i in range(env.obs_dim)))
     sensorimotor = jax.vmap(lambda o, a: env.sensorimotor(o, a, params))
     fold_in = jax.vmap(jax.random.fold_in, in_axes=(0, None))
 
-    first = reset(keys)
+    observation = jax.vmap(lambda s: env.observation(s, params))
+    is_done = jax.vmap(lambda s: env.is_done(s, params))
 
-    def body(carry, t):
-        obs, state, done = carry
+    def body(state, t):
+        # Only the state is carried; obs and done are derived from it, which
+        # keeps the loop body to a few fused kernels.
+        obs = observation(state)
         action = env.action_from_output(policy.apply_batch(weights, policy_input(obs)))
         sm = sensorimotor(obs, action)
         nxt = step(fold_in(keys, t), state, action)
-        return (nxt.obs, nxt.state, nxt.done), (sm, ~done, nxt.state)
+        return nxt.state, (sm, ~is_done(state))
 
-    (_, final, _), (sm, valid, states) = jax.lax.scan(
-        body, (first.obs, first.state, first.done), jnp.arange(horizon, dtype=jnp.int32)
+    final, (sm, valid) = jax.lax.scan(
+        body, reset(keys).state, jnp.arange(horizon, dtype=jnp.int32)
     )
-    outcome = jax.vmap(lambda s, f: env.outcome(s, f, params), in_axes=(1, 0))(states, final)
+    outcome = jax.vmap(lambda f: env.outcome(f, params))(final)
 
     def unflat(x, time_major=False):
         # (T, B, ...) -> (P, K, T, ...) or (B, ...) -> (P, K, ...)

@@ -12,6 +12,10 @@ static metadata, everything else (physical constants, noise) is a leaf that a
 study may ``vmap`` over. There is no auto-reset: once ``done`` is true the
 trajectory has ended and every later step is masked out by the rollout.
 
+``observation(state, params)`` and ``is_done(state, params)`` derive the
+observation and the end flag from a state (``StepResult`` carries both, and the
+rollout carries only the state through time).
+
 Besides the dynamics an environment declares what the rest of APRIL needs:
 
 * ``policy_input(obs, params)``: the policy's inputs, scaled to [-1, 1];
@@ -19,8 +23,10 @@ Besides the dynamics an environment declares what the rest of APRIL needs:
   physical action (SPEC §5);
 * ``sensorimotor(obs, action, params)``: the step's sensorimotor vector, each
   coordinate scaled to [-1, 1] (SPEC §2);
-* ``outcome(states, final, params)``: a named summary of one trajectory, built
-  from its per-step states, with what the expert and the metric need;
+* ``outcome(final, params)``: a named summary of one trajectory, read from its
+  final state, with what the expert and the metric need (an env keeps any
+  running quantity it needs, e.g. the highest position so far, in its state,
+  so the rollout never stores per-step states);
 * ``prefers(a, b)``: the emulated expert, true where outcome ``a`` is strictly
   better than outcome ``b``;
 * ``metric(outcome)``: the reported performance of a trajectory (lower is
@@ -132,6 +138,16 @@ class Environment(Generic[State, Params, Outcome]):
              params: Params) -> StepResult:
         raise NotImplementedError
 
+    def observation(self, state: State, params: Params) -> jax.Array:
+        raise NotImplementedError
+
+    def is_done(self, state: State, params: Params) -> jax.Array:
+        raise NotImplementedError
+
+    def _result(self, state: State, params: Params) -> StepResult:
+        return StepResult(self.observation(state, params), state,
+                          self.is_done(state, params))
+
     def policy_input(self, obs: jax.Array, params: Params) -> jax.Array:
         raise NotImplementedError
 
@@ -142,7 +158,7 @@ class Environment(Generic[State, Params, Outcome]):
                      params: Params) -> jax.Array:
         raise NotImplementedError
 
-    def outcome(self, states: State, final: State, params: Params) -> Outcome:
+    def outcome(self, final: State, params: Params) -> Outcome:
         raise NotImplementedError
 
     def prefers(self, a: Outcome, b: Outcome) -> jax.Array:

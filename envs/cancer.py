@@ -73,7 +73,7 @@ class CancerState:
     alive: jax.Array  # bool
     month: jax.Array  # int32, months elapsed
     months_lived: jax.Array  # int32, months survived (frozen at death)
-    done: jax.Array  # bool: dead or horizon reached
+    # done (dead or horizon reached) is derived: ``env.is_done``.
 
 
 class CancerOutcome(NamedTuple):
@@ -114,8 +114,11 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
             raise TypeError(f"cancer: params must be CancerParams, got {type(params).__name__}")
         CancerParams.__post_init__(params)
 
-    def _obs(self, state: CancerState) -> jax.Array:
+    def observation(self, state: CancerState, params: CancerParams) -> jax.Array:
         return jnp.stack([state.tumor, state.toxicity], axis=-1)
+
+    def is_done(self, state: CancerState, params: CancerParams) -> jax.Array:
+        return ~state.alive | (state.month >= params.horizon)
 
     def reset(self, key: jax.Array, params: CancerParams) -> StepResult:
         del key  # deterministic start
@@ -125,9 +128,8 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
             alive=jnp.ones((), bool),
             month=jnp.zeros((), jnp.int32),
             months_lived=jnp.zeros((), jnp.int32),
-            done=jnp.zeros((), bool),
         )
-        return StepResult(self._obs(state), state, state.done)
+        return self._result(state, params)
 
     def step(self, key: jax.Array, state: CancerState, action: jax.Array,
              params: CancerParams) -> StepResult:
@@ -144,43 +146,35 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
                             + params.dose_effect * (dose - 0.5) + eps_w)
         p_death = death_probability(m, w, m_new, w_new, params.hazard_intercept)
         dies = jax.random.uniform(k_death, (), jnp.float32) < p_death
-        alive = state.alive & ~dies
-        month = state.month + 1
-        new = CancerState(
-            tumor=m_new.astype(jnp.float32),
-            toxicity=w_new.astype(jnp.float32),
-            alive=alive,
-            month=month,
-            months_lived=state.months_lived + alive.astype(jnp.int32),
-            done=~alive | (month >= params.horizon),
-        )
         # At the horizon everything is frozen; after death only M and W move on.
         frozen = state.month >= params.horizon
-        new = jax.tree.map(lambda o, n: jnp.where(frozen, o, n), state, new)
-        new = dataclasses.replace(
-            new,
-            alive=new.alive & state.alive,
-            months_lived=jnp.where(state.alive, new.months_lived, state.months_lived),
-            done=new.done | state.done,
+        alive = state.alive & (frozen | ~dies)
+        new = CancerState(
+            tumor=jnp.where(frozen, m, m_new).astype(jnp.float32),
+            toxicity=jnp.where(frozen, w, w_new).astype(jnp.float32),
+            alive=alive,
+            month=jnp.where(frozen, state.month, state.month + 1),
+            months_lived=state.months_lived + (alive & ~frozen).astype(jnp.int32),
         )
-        return StepResult(self._obs(new), new, new.done)
+        return self._result(new, params)
 
     def _scale(self, x: jax.Array, params: CancerParams) -> jax.Array:
         return 2.0 * jnp.clip(x, 0.0, params.state_bound) / params.state_bound - 1.0
 
     def policy_input(self, obs: jax.Array, params: CancerParams) -> jax.Array:
-        return self._scale(obs, params)
+        # Per coordinate, so that XLA keeps the rollout loop free of copies.
+        return jnp.stack([self._scale(obs[..., 0], params),
+                          self._scale(obs[..., 1], params)], axis=-1)
 
     def action_from_output(self, output: jax.Array) -> jax.Array:
         return jax.nn.sigmoid(output)
 
     def sensorimotor(self, obs: jax.Array, action: jax.Array,
                      params: CancerParams) -> jax.Array:
-        return jnp.concatenate([self._scale(obs, params), 2.0 * action - 1.0], axis=-1)
+        return jnp.concatenate([self.policy_input(obs, params), 2.0 * action - 1.0], axis=-1)
 
-    def outcome(self, states: CancerState, final: CancerState,
-                params: CancerParams) -> CancerOutcome:
-        del states, params
+    def outcome(self, final: CancerState, params: CancerParams) -> CancerOutcome:
+        del params
         return CancerOutcome(
             alive=final.alive,
             months_lived=final.months_lived,

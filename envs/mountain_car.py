@@ -55,8 +55,8 @@ class MountainCarState:
     position: jax.Array
     velocity: jax.Array
     time: jax.Array  # int32, steps taken so far
-    done: jax.Array  # bool, goal reached or horizon exhausted
-    reached: jax.Array  # bool, goal reached
+    max_position: jax.Array  # highest position so far (for the expert)
+    # done (goal reached or horizon exhausted) is derived: ``env.is_done``.
 
 
 class MountainCarOutcome(NamedTuple):
@@ -89,8 +89,14 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
             raise TypeError(f"mountain_car: params must be MountainCarParams, got {type(params).__name__}")
         MountainCarParams.__post_init__(params)
 
-    def _obs(self, state: MountainCarState) -> jax.Array:
+    def observation(self, state: MountainCarState, params: MountainCarParams) -> jax.Array:
         return jnp.stack([state.position, state.velocity], axis=-1)
+
+    def reached(self, state: MountainCarState, params: MountainCarParams) -> jax.Array:
+        return state.position >= params.goal_position
+
+    def is_done(self, state: MountainCarState, params: MountainCarParams) -> jax.Array:
+        return self.reached(state, params) | (state.time >= params.max_steps)
 
     def reset(self, key: jax.Array, params: MountainCarParams) -> StepResult:
         del key  # deterministic start
@@ -98,10 +104,9 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
             position=jnp.asarray(params.start_position, jnp.float32),
             velocity=jnp.zeros((), jnp.float32),
             time=jnp.zeros((), jnp.int32),
-            done=jnp.zeros((), bool),
-            reached=jnp.zeros((), bool),
+            max_position=jnp.asarray(params.start_position, jnp.float32),
         )
-        return StepResult(self._obs(state), state, state.done)
+        return self._result(state, params)
 
     def step(self, key: jax.Array, state: MountainCarState, action: jax.Array,
              params: MountainCarParams) -> StepResult:
@@ -114,22 +119,27 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
         at_wall = x <= params.min_position
         x = jnp.where(at_wall, params.min_position, x)
         v = jnp.where(at_wall, 0.0, v)
-        reached = x >= params.goal_position
-        time = state.time + 1
-        done = reached | (time >= params.max_steps)
         new = MountainCarState(
             position=x.astype(jnp.float32), velocity=v.astype(jnp.float32),
-            time=time, done=done, reached=reached,
+            time=state.time + 1,
+            max_position=jnp.maximum(state.max_position, x).astype(jnp.float32),
         )
         # Absorbing: once done, nothing changes.
-        new = jax.tree.map(lambda o, n: jnp.where(state.done, o, n), state, new)
-        return StepResult(self._obs(new), new, new.done)
+        done = self.is_done(state, params)
+        new = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, new)
+        return self._result(new, params)
 
     def policy_input(self, obs: jax.Array, params: MountainCarParams) -> jax.Array:
-        # Known bounds: positions of live states lie in [min_position, goal).
-        lo = jnp.stack([jnp.asarray(params.min_position), -jnp.asarray(params.max_speed)])
-        hi = jnp.stack([jnp.asarray(params.goal_position), jnp.asarray(params.max_speed)])
-        return jnp.clip(2.0 * (obs - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        """(position, velocity) scaled to [-1, 1] by the known bounds.
+
+        Live states have positions in [min_position, goal_position) and
+        velocities in [-max_speed, max_speed]. Written per coordinate so that
+        XLA keeps the rollout loop free of stack/slice copies.
+        """
+        lo, hi = params.min_position, params.goal_position
+        x = 2.0 * (obs[..., 0] - lo) / (hi - lo) - 1.0
+        v = obs[..., 1] / params.max_speed
+        return jnp.clip(jnp.stack([x, v], axis=-1), -1.0, 1.0)
 
     def action_from_output(self, output: jax.Array) -> jax.Array:
         o = jnp.tanh(output)
@@ -139,15 +149,13 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
                      params: MountainCarParams) -> jax.Array:
         return jnp.concatenate([self.policy_input(obs, params), action], axis=-1)
 
-    def outcome(self, states: MountainCarState, final: MountainCarState,
-                params: MountainCarParams) -> MountainCarOutcome:
-        """``states``: per-step states after each step, time on the last axis."""
-        steps = jnp.where(final.reached, final.time, params.max_steps)
+    def outcome(self, final: MountainCarState, params: MountainCarParams) -> MountainCarOutcome:
+        reached = self.reached(final, params)
+        steps = jnp.where(reached, final.time, params.max_steps)
         return MountainCarOutcome(
-            reached=final.reached,
+            reached=reached,
             steps=steps.astype(jnp.int32),
-            max_position=jnp.maximum(jnp.max(states.position, axis=-1),
-                                     params.start_position),
+            max_position=final.max_position,
         )
 
     def prefers(self, a: MountainCarOutcome, b: MountainCarOutcome) -> jax.Array:

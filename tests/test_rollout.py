@@ -1,0 +1,155 @@
+"""Batched rollouts: a plain Python reference, batching invariances, no retrace."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from april_jax.policy import MLPPolicy
+from april_jax.rollout import rollout, rollout_jit
+
+
+def _reference(env, policy, theta, traj_key, params):
+    """One trajectory stepped in Python with the rollout's key schedule."""
+    res = env.reset(traj_key, params)
+    sm, valid = [], []
+    for t in range(env.horizon(params)):
+        out = policy.apply(theta, env.policy_input(res.obs, params))
+        action = env.action_from_output(out)
+        sm.append(np.asarray(env.sensorimotor(res.obs, action, params)))
+        valid.append(not bool(res.done))
+        res = env.step(jax.random.fold_in(traj_key, t), res.state, action, params)
+    return np.stack(sm), np.array(valid), res.state
+
+
+def _cancer(noise=0.1):
+    env = envs.Cancer()
+    return env, envs.CancerParams(noise_std=noise), MLPPolicy.for_env(env, num_hidden=7)
+
+
+def test_rollout_matches_python_reference():
+    env, params, pol = _cancer(0.1)
+    thetas = pol.init(jax.random.key(0), (3,)) * 2.0
+    key = jax.random.key(42)
+    traj = rollout(env, pol, thetas, key, params, num_trajectories=2)
+    assert traj.sensorimotor.shape == (3, 2, 12, 3)
+    assert traj.valid.shape == (3, 2, 12) and traj.length.shape == (3, 2)
+    keys = jax.random.split(key, 6)
+    for p in range(3):
+        for k in range(2):
+            sm, valid, final = _reference(env, pol, thetas[p], keys[p * 2 + k], params)
+            np.testing.assert_allclose(traj.sensorimotor[p, k], sm, atol=1e-5)
+            np.testing.assert_array_equal(traj.valid[p, k], valid)
+            assert int(traj.length[p, k]) == valid.sum()
+            np.testing.assert_allclose(traj.final_state.tumor[p, k], final.tumor, atol=1e-5)
+            assert bool(traj.outcome.alive[p, k]) == bool(final.alive)
+            np.testing.assert_allclose(
+                traj.outcome.final_sum[p, k], final.tumor + final.toxicity, atol=1e-5)
+
+
+def test_mountain_car_rollout_semantics():
+    env, params = envs.make("mountain_car")
+    pol = MLPPolicy.for_env(env)
+    # A policy that pumps energy: output = +big * velocity input.
+    wt = pol.unflatten(jnp.zeros(pol.num_params))
+    wt = wt._replace(w1=wt.w1.at[1, 0].set(5.0), w2=wt.w2.at[0, 0].set(5.0))
+    pump = pol.flatten(wt)
+    thetas = jnp.stack([pump, jnp.zeros(pol.num_params)])
+    traj = rollout(env, pol, thetas, jax.random.key(0), params)
+    assert bool(traj.outcome.reached[0, 0]) and not bool(traj.outcome.reached[1, 0])
+    steps = int(traj.outcome.steps[0, 0])
+    assert 80 < steps < 200 and int(traj.length[0, 0]) == steps
+    assert int(traj.outcome.steps[1, 0]) == 1000 and int(traj.length[1, 0]) == 1000
+    # valid is a prefix; the sensorimotor vector is in [-1, 1], actions discrete.
+    v = np.asarray(traj.valid[0, 0])
+    assert v[:steps].all() and not v[steps:].any()
+    sm = np.asarray(traj.sensorimotor)
+    assert np.all(np.abs(sm) <= 1.0) and set(np.unique(sm[..., 2])) <= {-1.0, 0.0, 1.0}
+    assert float(traj.outcome.max_position[0, 0]) >= 0.5
+
+
+def test_common_random_numbers_batch_equals_loop():
+    env, params, pol = _cancer(0.2)
+    thetas = pol.init(jax.random.key(1), (4,))
+    key = jax.random.key(9)
+    batch = rollout(env, pol, thetas, key, params, 3, common_random_numbers=True)
+    for p in range(4):
+        one = rollout(env, pol, thetas[p:p + 1], key, params, 3, common_random_numbers=True)
+        jax.tree.map(lambda b, o: np.testing.assert_array_equal(b[p], o[0]), batch, one)
+    # Same policy twice under CRN: identical trajectories; without CRN: not.
+    twice = jnp.stack([thetas[0], thetas[0]])
+    crn = rollout(env, pol, twice, key, params, 3, common_random_numbers=True)
+    np.testing.assert_array_equal(crn.sensorimotor[0], crn.sensorimotor[1])
+    ind = rollout(env, pol, twice, key, params, 3)
+    assert not np.array_equal(ind.sensorimotor[0], ind.sensorimotor[1])
+
+
+def test_same_key_same_result_different_key_different_noise():
+    env, params, pol = _cancer(0.1)
+    thetas = pol.init(jax.random.key(2), (2,))
+    a = rollout(env, pol, thetas, jax.random.key(5), params, 4)
+    b = rollout(env, pol, thetas, jax.random.key(5), params, 4)
+    c = rollout(env, pol, thetas, jax.random.key(6), params, 4)
+    jax.tree.map(np.testing.assert_array_equal, a, b)
+    assert not np.allclose(a.final_state.tumor + a.final_state.toxicity,
+                           c.final_state.tumor + c.final_state.toxicity)
+
+
+def test_jit_equals_no_jit():
+    env = envs.MountainCar()
+    params = envs.MountainCarParams(max_steps=30)
+    pol = MLPPolicy.for_env(env)
+    thetas = pol.init(jax.random.key(3), (3,))
+    jitted = rollout(env, pol, thetas, jax.random.key(0), params)
+    with jax.disable_jit():
+        plain = rollout(env, pol, thetas, jax.random.key(0), params)
+    jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, atol=1e-5), jitted, plain)
+
+
+def test_no_retrace_when_only_values_change():
+    env, params, pol = _cancer(0.0)
+    thetas = pol.init(jax.random.key(0), (5,))
+    rollout(env, pol, thetas, jax.random.key(0), params, 2)
+    before = rollout_jit._cache_size()
+    for i in range(3):
+        rollout(env, pol, thetas + i, jax.random.key(i), 
+                dataclasses.replace(params, noise_std=0.05 * i, tumor0=1.0 + i), 2)
+    assert rollout_jit._cache_size() == before
+    # A new horizon is a new shape: it compiles once more, as it must.
+    rollout(env, pol, thetas, jax.random.key(0), dataclasses.replace(params, horizon=6), 2)
+    assert rollout_jit._cache_size() == before + 1
+
+
+def test_rollout_vmaps_over_env_params():
+    env, _, pol = _cancer(0.0)
+    thetas = pol.init(jax.random.key(0), (2,))
+    noise = jnp.array([0.0, 0.1, 0.2])
+    f = lambda s: rollout_jit(env, pol, thetas, jax.random.key(1), envs.CancerParams(noise_std=s), 2)
+    batched = jax.vmap(f)(noise)
+    for i, s in enumerate([0.0, 0.1, 0.2]):
+        one = rollout(env, pol, thetas, jax.random.key(1), envs.CancerParams(noise_std=s), 2)
+        np.testing.assert_allclose(batched.final_state.tumor[i], one.final_state.tumor, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(thetas=jnp.zeros((3, 36))), r"thetas must have shape \(P, 37\)"),
+        (dict(thetas=jnp.zeros(37)), r"thetas must have shape \(P, 37\)"),
+        (dict(num_trajectories=0), "num_trajectories must be an integer >= 1"),
+        (dict(key=0), "key must be a single typed PRNG key"),
+        (dict(policy=MLPPolicy(3, 9)), "policy has 3 inputs"),
+    ],
+)
+def test_bad_input_raises_before_compiling(kwargs, match):
+    env, params = envs.make("mountain_car")
+    args = dict(env=env, policy=MLPPolicy.for_env(env), thetas=jnp.zeros((3, 37)),
+                key=jax.random.key(0), params=params, num_trajectories=1)
+    args.update(kwargs)
+    before = rollout_jit._cache_size()
+    with pytest.raises(ValueError, match=match):
+        rollout(**args)
+    assert rollout_jit._cache_size() == before
