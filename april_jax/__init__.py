@@ -1,5 +1,25 @@
-"""april-jax: active preference-based reinforcement learning (APRIL) in JAX."""
+"""april-jax: active preference-based reinforcement learning (APRIL) in JAX.
+
+Akrour, Schoenauer and Sebag, "APRIL: Active Preference-learning based
+Reinforcement Learning", ECML PKDD 2012. The modules follow the paper:
+
+* ``policy``    — the one-hidden-layer tanh network over a flat parameter vector;
+* ``rollout``   — batched trajectories (P policies x K trajectories x T steps).
+
+Environments live in the sibling package ``envs`` (``envs.make(name)``).
+"""
+
+from april_jax.policy import BatchWeights, MLPPolicy, MLPWeights
+from april_jax.rollout import Trajectory, rollout, rollout_jit
 
 __version__ = "0.1.0"
 
-__all__: list[str] = ["__version__"]
+__all__ = [
+    "BatchWeights",
+    "MLPPolicy",
+    "MLPWeights",
+    "Trajectory",
+    "__version__",
+    "rollout",
+    "rollout_jit",
+]

@@ -30,7 +30,8 @@ class Trajectory(NamedTuple):
 
     Attributes:
       sensorimotor: (P, K, T, S) float32, each coordinate in [-1, 1]; the
-        vector of step t is (scaled policy inputs before the step, action).
+        vector of step t is (scaled policy inputs before the step, action),
+        and exactly 0 at invalid steps.
       valid: (P, K, T) bool, step t was taken before the trajectory ended.
       length: (P, K) int32, number of valid steps.
       outcome: the env's named outcome, leaves of shape (P, K).
@@ -80,6 +81,7 @@ def rollout(
     params: Any,
     num_trajectories: int = 1,
     common_random_numbers: bool = False,
+    early_exit_chunk: int | None = None,
 ) -> Trajectory:
     """Roll out P policies for K trajectories each, over the env's horizon.
 
@@ -91,6 +93,10 @@ def rollout(
       params: the env's params (its horizon fixes T).
       num_trajectories: K (static).
       common_random_numbers: share trajectory keys across policies (static).
+      early_exit_chunk: check every this many steps whether every trajectory
+        has ended and stop then (static). ``None``: 50 for horizons above 100,
+        else no check; ``0``: never stop early (one plain scan). The result is
+        the same either way; only the time differs.
 
     Returns:
       A :class:`Trajectory` with axes (P, K, T, ...).
@@ -99,13 +105,56 @@ def rollout(
     :func:`rollout_jit`, jitted once per (env, policy, K, CRN, horizon).
     """
     _check(env, policy, thetas, key, params, num_trajectories)
+    if early_exit_chunk is not None and (
+            isinstance(early_exit_chunk, bool) or not isinstance(early_exit_chunk, int)
+            or early_exit_chunk < 0):
+        raise ValueError(
+            f"rollout: early_exit_chunk must be None or an integer >= 0, got {early_exit_chunk!r}")
     return rollout_jit(env, policy, thetas, key, params, num_trajectories,
-                       common_random_numbers)
+                       common_random_numbers, early_exit_chunk)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 5, 6))
+def _chunk_length(horizon: int, early_exit_chunk: int | None) -> int:
+    """Steps per chunk of the early-exit loop (>= horizon: one plain scan)."""
+    if early_exit_chunk is None:  # auto: long horizons check every 50 steps
+        return 50 if horizon > 100 else horizon
+    return horizon if early_exit_chunk <= 0 else early_exit_chunk
+
+
+def _chunked_scan(body, state, is_done, horizon, chunk, batch, sm_dim):
+    """``scan(body)`` over the horizon in chunks, stopping once all are done.
+
+    Equal to the plain scan: a step taken after its trajectory ended changes
+    nothing (absorbing states) and is written as invalid, so skipping the
+    chunks after every trajectory has ended only skips zeros and ``False``.
+    """
+    n_chunks = -(-horizon // chunk)
+    sm0 = jnp.zeros((n_chunks * chunk, batch, sm_dim), jnp.float32)
+    valid0 = jnp.zeros((n_chunks * chunk, batch), bool)
+
+    def cond(carry):
+        c, state, _, _ = carry
+        return (c < n_chunks) & ~jnp.all(is_done(state))
+
+    def run_chunk(carry):
+        c, state, sm, valid = carry
+        ts = c * chunk + jnp.arange(chunk, dtype=jnp.int32)
+        state, (sm_c, valid_c) = jax.lax.scan(body, state, ts)
+        sm_c = jnp.where(valid_c[..., None], sm_c, 0.0)
+        # Padding steps past the horizon never happen: the horizon ends every
+        # trajectory, so they are invalid and leave the state unchanged.
+        sm = jax.lax.dynamic_update_slice(sm, sm_c.astype(jnp.float32), (c * chunk, 0, 0))
+        valid = jax.lax.dynamic_update_slice(valid, valid_c, (c * chunk, 0))
+        return c + 1, state, sm, valid
+
+    _, state, sm, valid = jax.lax.while_loop(
+        cond, run_chunk, (jnp.int32(0), state, sm0, valid0))
+    return state, sm[:horizon], valid[:horizon]
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 5, 6, 7))
 def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
-                common_random_numbers=False) -> Trajectory:
+                common_random_numbers=False, early_exit_chunk=None) -> Trajectory:
     """:func:`rollout` without input validation (for use inside jitted code)."""
     num_policies = thetas.shape[0]
     k = num_trajectories
@@ -139,9 +188,15 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
         nxt = step(fold_in(keys, t), state, action)
         return nxt.state, (sm, ~is_done(state))
 
-    final, (sm, valid) = jax.lax.scan(
-        body, reset(keys).state, jnp.arange(horizon, dtype=jnp.int32)
-    )
+    first = reset(keys).state
+    chunk = _chunk_length(horizon, early_exit_chunk)
+    if chunk >= horizon:
+        final, (sm, valid) = jax.lax.scan(
+            body, first, jnp.arange(horizon, dtype=jnp.int32))
+        sm = jnp.where(valid[..., None], sm, 0.0)  # outside the loop: cheaper
+    else:
+        final, sm, valid = _chunked_scan(body, first, is_done, horizon, chunk,
+                                         batch, env.sensorimotor_dim)
     outcome = jax.vmap(lambda f: env.outcome(f, params))(final)
 
     def unflat(x, time_major=False):

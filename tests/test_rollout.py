@@ -19,8 +19,9 @@ def _reference(env, policy, theta, traj_key, params):
     for t in range(env.horizon(params)):
         out = policy.apply(theta, env.policy_input(res.obs, params))
         action = env.action_from_output(out)
-        sm.append(np.asarray(env.sensorimotor(res.obs, action, params)))
-        valid.append(not bool(res.done))
+        live = not bool(res.done)
+        sm.append(np.asarray(env.sensorimotor(res.obs, action, params)) * live)
+        valid.append(live)
         res = env.step(jax.random.fold_in(traj_key, t), res.state, action, params)
     return np.stack(sm), np.array(valid), res.state
 
@@ -153,3 +154,20 @@ def test_bad_input_raises_before_compiling(kwargs, match):
     with pytest.raises(ValueError, match=match):
         rollout(**args)
     assert rollout_jit._cache_size() == before
+
+
+@pytest.mark.parametrize("chunk", [None, 7, 64])
+def test_early_exit_equals_plain_scan(chunk):
+    env = envs.MountainCar()
+    params = envs.MountainCarParams(max_steps=300)
+    pol = MLPPolicy.for_env(env)
+    wt = pol.unflatten(jnp.zeros(pol.num_params))
+    wt = wt._replace(w1=wt.w1.at[1, 0].set(5.0), w2=wt.w2.at[0, 0].set(5.0))
+    pump = pol.flatten(wt)[None] + 0.05 * jax.random.normal(jax.random.key(3), (6, pol.num_params))
+    for thetas in (pump, pol.init(jax.random.key(0), (6,))):  # all reach the top / most do not
+        plain = rollout(env, pol, thetas, jax.random.key(0), params, early_exit_chunk=0)
+        early = rollout(env, pol, thetas, jax.random.key(0), params, early_exit_chunk=chunk)
+        jax.tree.map(np.testing.assert_array_equal, plain, early)
+    assert bool(jnp.all(plain.outcome.reached)) is False
+    # invalid steps hold exactly zero
+    assert float(jnp.abs(jnp.where(plain.valid[..., None], 0.0, plain.sensorimotor)).max()) == 0.0
