@@ -137,9 +137,9 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
         XLA keeps the rollout loop free of stack/slice copies.
         """
         lo, hi = params.min_position, params.goal_position
-        x = 2.0 * (obs[..., 0] - lo) / (hi - lo) - 1.0
-        v = obs[..., 1] / params.max_speed
-        return jnp.clip(jnp.stack([x, v], axis=-1), -1.0, 1.0)
+        x = jnp.clip(2.0 * (obs[..., 0] - lo) / (hi - lo) - 1.0, -1.0, 1.0)
+        v = jnp.clip(obs[..., 1] / params.max_speed, -1.0, 1.0)
+        return jnp.stack([x, v], axis=-1)
 
     def action_from_output(self, output: jax.Array) -> jax.Array:
         o = jnp.tanh(output)

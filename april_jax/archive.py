@@ -1,0 +1,236 @@
+"""The archive: demonstrations, the expert's ranking constraints, the best one.
+
+SPEC §1: the state of a run is the demonstrated behaviour vectors
+``u_0 … u_t``, the ranking constraints between them, the index of the best
+demonstration, the sensorimotor clusters, and the policy parameters behind each
+demonstration. Everything has a fixed capacity (a count and a mask), so the
+tenth iteration compiles nothing new, and every update is a pure function.
+
+Two layers:
+
+* :class:`Ranking` — vectors, constraints, best index and the archive's own
+  RankSVM solution (its dual ``alpha``, the warm start of every AEUS problem).
+  On its own it is the state of the artificial active-ranking study (Fig. 1).
+* :class:`Archive` — a ranking plus the policy parameters of each demonstration
+  and the shared sensorimotor clusters: the state of an APRIL run.
+
+Constraint ``i`` says ``u[winner_i] ≻ u[loser_i]``; its row is
+``u[winner_i] − u[loser_i]``. A demonstration after the first adds one
+constraint against the best so far — unless its vector equals the best's
+(SPEC §4 "Duplicates"): then it carries no information, no constraint is added
+(a zero row would add a constant C to every later F) and ``n_duplicates``
+counts it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from april_jax import ranksvm
+from april_jax.behaviour import Behaviour, Clusters, commit, init_clusters
+from envs.base import check_positive_int
+
+
+def _pytree_dataclass(cls):
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    return jax.tree_util.register_dataclass(cls)
+
+
+@_pytree_dataclass
+class Ranking:
+    """Demonstrated vectors and the expert's answers (fixed capacity N).
+
+    Attributes:
+      u: (N, D) float32 behaviour vectors; rows ``≥ count`` are zero.
+      count: () int32, vectors stored.
+      winner, loser: (N − 1,) int32, constraint i says ``u[winner] ≻ u[loser]``.
+      n_constraints: () int32, constraints stored (rows ``≥`` it are masked).
+      best: () int32, index of the best vector so far (−1 while empty).
+      alpha: (N − 1,) the archive's RankSVM dual solution (0 on masked rows).
+      objective: () the archive's RankSVM primal value F(w).
+      n_duplicates: () int32, vectors equal to the best's that added nothing.
+    """
+
+    u: jax.Array
+    count: jax.Array
+    winner: jax.Array
+    loser: jax.Array
+    n_constraints: jax.Array
+    best: jax.Array
+    alpha: jax.Array
+    objective: jax.Array
+    n_duplicates: jax.Array
+
+    @property
+    def capacity(self) -> int:
+        return self.u.shape[-2]
+
+    @property
+    def dim(self) -> int:
+        return self.u.shape[-1]
+
+    @property
+    def mask(self) -> jax.Array:
+        """(N − 1,) bool, the real constraint rows."""
+        return jnp.arange(self.capacity - 1) < self.n_constraints
+
+    @property
+    def full(self) -> jax.Array:
+        """() bool, no room for another vector."""
+        return self.count >= self.capacity
+
+    def rows(self, dim: int | None = None) -> jax.Array:
+        """(N − 1, dim) constraint rows ``u[winner] − u[loser]`` (0 where masked).
+
+        ``dim`` ≥ D pads with zeros: archived vectors are 0 on the private
+        dimensions of candidate trajectories (SPEC §2).
+        """
+        d = jnp.where(self.mask[:, None], self.u[self.winner] - self.u[self.loser], 0.0)
+        if dim is not None and dim != self.dim:
+            if dim < self.dim:
+                raise ValueError(f"Ranking.rows: dim must be >= {self.dim}, got {dim}")
+            d = jnp.pad(d, ((0, 0), (0, dim - self.dim)))
+        return d
+
+    def best_vector(self, dim: int | None = None) -> jax.Array:
+        """(dim,) the best vector, zero-padded to ``dim``."""
+        u = self.u[jnp.maximum(self.best, 0)]
+        if dim is not None and dim != self.dim:
+            u = jnp.pad(u, (0, dim - self.dim))
+        return u
+
+
+def init_ranking(capacity: int, dim: int) -> Ranking:
+    """An empty ranking of ``capacity`` vectors of length ``dim``."""
+    check_positive_int("capacity", capacity, "init_ranking")
+    check_positive_int("dim", dim, "init_ranking")
+    if capacity < 2:
+        raise ValueError(f"init_ranking: capacity must be an integer >= 2, got {capacity}")
+    t = capacity - 1
+    return Ranking(
+        u=jnp.zeros((capacity, dim), jnp.float32),
+        count=jnp.int32(0),
+        winner=jnp.zeros(t, jnp.int32),
+        loser=jnp.zeros(t, jnp.int32),
+        n_constraints=jnp.int32(0),
+        best=jnp.int32(-1),
+        alpha=jnp.zeros(t, jnp.float32),
+        objective=jnp.float32(0.0),
+        n_duplicates=jnp.int32(0),
+    )
+
+
+def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
+        config: ranksvm.SolverConfig = ranksvm.SolverConfig()) -> Ranking:
+    """Append ``u_new`` and the expert's answer; re-solve the archive's RankSVM.
+
+    The first vector becomes the best with no constraint. Later ones add the
+    constraint ``u_new ≻ u_best`` if ``new_wins`` else ``u_best ≻ u_new``, and
+    become the best if they win — except a duplicate of the best (equal
+    vectors), which adds no constraint and is counted. Adding to a full
+    ranking is a no-op (check :attr:`Ranking.full` beforehand; the loop
+    raises). Pure; jit- and vmap-able.
+
+    Args:
+      ranking: the current :class:`Ranking`.
+      u_new: (D,) the new demonstration's behaviour vector.
+      new_wins: () bool, the expert's answer "``u_new`` beats ``u_best``".
+      C: RankSVM soft-margin weight.
+    """
+    i = ranking.count
+    room = i < ranking.capacity
+    first = i == 0
+    u_best = ranking.best_vector()
+    duplicate = ~first & jnp.all(u_new == u_best)
+    add_constraint = room & ~first & ~duplicate
+    j = ranking.n_constraints
+    win = jnp.where(new_wins, i, ranking.best)
+    lose = jnp.where(new_wins, ranking.best, i)
+    jw = jnp.minimum(j, ranking.capacity - 2)
+    winner = jnp.where(add_constraint, ranking.winner.at[jw].set(win), ranking.winner)
+    loser = jnp.where(add_constraint, ranking.loser.at[jw].set(lose), ranking.loser)
+    u = jnp.where(room, ranking.u.at[jnp.minimum(i, ranking.capacity - 1)].set(u_new), ranking.u)
+    best = jnp.where(room & (first | (add_constraint & new_wins)), i, ranking.best)
+    new = dataclasses.replace(
+        ranking,
+        u=u,
+        count=jnp.where(room, i + 1, i),
+        winner=winner,
+        loser=loser,
+        n_constraints=j + add_constraint.astype(jnp.int32),
+        best=best.astype(jnp.int32),
+        n_duplicates=ranking.n_duplicates + (room & duplicate).astype(jnp.int32),
+    )
+    if ranking.capacity < 2:
+        return new
+    # Re-solve warm from the previous solution (the new row starts at 0);
+    # without a new constraint the problem is unchanged and so is the solution.
+    sol = ranksvm.solve(new.rows(), new.mask, C, new.alpha, config=config)
+    return dataclasses.replace(
+        new,
+        alpha=jnp.where(add_constraint, sol.alpha.astype(jnp.float32), ranking.alpha),
+        objective=jnp.where(add_constraint, sol.objective.astype(jnp.float32),
+                            ranking.objective))
+
+
+@_pytree_dataclass
+class Archive:
+    """The state of one APRIL run (SPEC §1).
+
+    Attributes:
+      ranking: the demonstrated behaviour vectors (length K_max, the shared
+        cluster capacity) and the expert's constraints.
+      theta: (N, n) policy parameters of each demonstration.
+      clusters: the shared sensorimotor clusters.
+    """
+
+    ranking: Ranking
+    theta: jax.Array
+    clusters: Clusters
+
+    @property
+    def best_theta(self) -> jax.Array:
+        return self.theta[jnp.maximum(self.ranking.best, 0)]
+
+
+def init_archive(capacity: int, num_params: int, cluster_capacity: int,
+                 sensorimotor_dim: int) -> Archive:
+    """An empty archive for ``capacity`` demonstrations."""
+    check_positive_int("num_params", num_params, "init_archive")
+    return Archive(
+        ranking=init_ranking(capacity, cluster_capacity),
+        theta=jnp.zeros((capacity, num_params), jnp.float32),
+        clusters=init_clusters(cluster_capacity, sensorimotor_dim),
+    )
+
+
+def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
+                new_wins: jax.Array, C=100.0,
+                config: ranksvm.SolverConfig = ranksvm.SolverConfig()) -> Archive:
+    """Add a demonstration (SPEC §1 steps 2–3) to the archive.
+
+    Its private clusters become shared (``behaviour.commit``), its vector is
+    re-expressed in the archive's layout and ranked against the best.
+
+    Args:
+      archive: the current :class:`Archive`.
+      theta: (n,) the demonstrated policy's parameters.
+      behaviour: the demonstrated trajectory's :class:`Behaviour` against
+        ``archive.clusters`` (unbatched).
+      new_wins: () bool, the expert's answer; ignored for the first one.
+    """
+    committed = commit(archive.clusters, behaviour)
+    i = jnp.minimum(archive.ranking.count, archive.ranking.capacity - 1)
+    room = ~archive.ranking.full
+    return Archive(
+        ranking=add(archive.ranking, committed.u, new_wins, C, config),
+        theta=jnp.where(room, archive.theta.at[i].set(theta), archive.theta),
+        clusters=committed.clusters,
+    )
+
+
+__all__: list[Any] = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking"]

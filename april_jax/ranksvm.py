@@ -1,0 +1,849 @@
+"""RankSVM: the utility ``w`` of APRIL from ranking constraints (SPEC §3).
+
+Constraint ``i`` says ``a_i ≻ b_i``; its row is ``d_i = u_{a_i} − u_{b_i}``. The
+utility ``J(u) = ⟨w, u⟩`` has ``w`` solving the soft-margin problem without bias
+
+    (P)  min_w  F(w) = ½‖w‖² + C Σ_i max(0, 1 − ⟨w, d_i⟩),
+
+whose dual is a box-constrained QP in ``t``-space (``t`` = number of rows)
+
+    (D)  max_α  G(α) = Σ_i α_i − ½ αᵀQα,   0 ≤ α_i ≤ C,   Q = D Dᵀ,   w = Dᵀα.
+
+Everything the solver needs is in ``t``-space once the Gram matrix ``Q`` is formed:
+the margins are ``⟨w, d_i⟩ = (Qα)_i`` and ``‖w‖² = αᵀQα``. The solver is FISTA
+(accelerated projected gradient; the projection onto the box is a clip) on
+``f(α) = −G(α)``, Jacobi-scaled by default (rows of unit Gram diagonal: the box
+stays a box), with step ``1/L``, ``L ≥ λ_max`` from a Collatz–Wielandt bound (a
+provable upper bound, see :func:`lipschitz_bound`), O'Donoghue–Candès gradient
+restarts, and a relative duality-gap stopping test. The gap
+
+    F(w(α)) − G(α) = Σ_i (C − α_i) max(0, 1 − m_i) + α_i max(0, m_i − 1),   m = Qα,
+
+is evaluated as this sum of non-negative complementarity terms, which is exact up
+to rounding of ``m`` even when ``F`` is large (``F`` can reach ``C·t``), so the
+relative test stays meaningful in float32. Since ``G(α) ≤ F* ≤ F(w(α))``, the
+reported ``objective`` is within ``gap`` of the optimum, and, because ``F`` is
+1-strongly convex, ``‖w − w*‖ ≤ sqrt(2·gap)``.
+
+Precision. The dual value converges much faster than the primal value of
+``w = Dᵀα``: with ``C = 100`` a margin error ``δ`` on a support vector costs up to
+``C·δ`` in ``F``. On behaviour-like rows (``‖d_i‖ ≤ √2``, differences of vectors on
+the simplex — APRIL's case) float32 reaches relative gaps of ~1e-6. With rows of
+large norm and a small optimum (e.g. ``N(0, 1)`` entries in D = 200, separable,
+``F* ≈ 0.1``) the rounding of ``w`` itself to float32 moves ``F`` by ~1e-4 relative;
+the solver then stops when the gap stops halving (``SolverConfig.patience``) and
+reports ``converged=False``. Pass float64 rows with ``jax_enable_x64`` for those.
+
+Masked rows (``mask[i] = False``) are not constraints: they are zeroed before
+anything else (so they may hold any values, NaN included) and their ``α_i`` is
+pinned to 0 by a zero upper bound.
+
+Every function here solves *one* problem; batch with :func:`jax.vmap`. Inside a
+batch the iteration is a fixed-shape ``while_loop``, so a batch runs until its
+slowest member converges (or stops); the per-member ``iterations`` say how many
+each one needed. On CPU, large batches run fastest in chunks of ~32 problems
+(``jax.lax.map(f, xs, batch_size=32)``, with the batch a multiple of 32: a
+remainder makes ``lax.map`` copy its whole input): a chunk's matrices stay in
+cache and a chunk waits only for its own slowest member. Nothing raises inside
+``jit``/``vmap``; arguments are validated eagerly (shapes always, values when they
+are concrete), raising ``ValueError``.
+
+:func:`solve_pair` serves AEUS (SPEC §3): the archive's problem plus one new
+constraint ``u ≻ u_best`` (``plus``) or ``u_best ≻ u`` (``minus``), solved from the
+archive's Gram matrix and warm-started from the archive's own solution.
+:func:`solve_pairs` does the same for many candidates through a work queue, so
+that a fast problem's slot is reused instead of waiting for the slowest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "DEFAULT_TOL",
+    "PRECONDITIONERS",
+    "RESTARTS",
+    "PairSolution",
+    "Solution",
+    "SolverConfig",
+    "gram",
+    "lipschitz_bound",
+    "primal_objective",
+    "solve",
+    "solve_gram",
+    "solve_pair",
+    "solve_pairs",
+]
+
+Array = jax.Array
+
+#: Momentum restart schemes: O'Donoghue & Candès' gradient test, the
+#: function-value test, or plain FISTA.
+RESTARTS = ("gradient", "function", "none")
+
+#: Diagonal preconditioners: none, or Jacobi (rows scaled to unit Gram diagonal;
+#: the box stays a box, so the projection stays a clip).
+PRECONDITIONERS = ("none", "jacobi")
+
+#: Default relative duality-gap tolerance. The reported objective is within
+#: ``DEFAULT_TOL · F`` of the optimum, a margin below the 1e-4 accuracy target
+#: that float32 reaches reliably on behaviour-like rows.
+DEFAULT_TOL = 5e-5
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverConfig:
+    """Static solver settings: they fix loop structure, so they are hashable and
+    changing one compiles a new program (the tolerances ``tol``/``atol`` and ``C``
+    are dynamic arguments instead).
+
+    Attributes:
+      max_iter: cap on FISTA steps (rounded up to a multiple of ``check_every``).
+      check_every: FISTA steps per loop body (unrolled); the restart and
+        duality-gap tests run once per body. Reductions cost as much as a step
+        at these sizes, so testing every step is slower; 8 was fastest on CPU
+        at t = 40 (and costs ~8 % more steps than testing every step).
+      lipschitz_steps: vectors tried by :func:`lipschitz_bound` (1 = Gershgorin).
+      restart: one of :data:`RESTARTS`.
+      precondition: one of :data:`PRECONDITIONERS`.
+      patience: give up (``converged=False``) when the relative gap has not
+        halved for this many steps — it sits at the working precision's floor.
+    """
+
+    max_iter: int = 20_000
+    check_every: int = 8
+    lipschitz_steps: int = 3
+    restart: str = "gradient"
+    precondition: str = "jacobi"
+    patience: int = 4_000
+
+    def __post_init__(self):
+        for name in ("max_iter", "check_every", "lipschitz_steps", "patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"SolverConfig.{name} must be an int >= 1, got {value!r}")
+        if self.restart not in RESTARTS:
+            raise ValueError(f"SolverConfig.restart must be one of {RESTARTS}, got {self.restart!r}")
+        if self.precondition not in PRECONDITIONERS:
+            raise ValueError(
+                f"SolverConfig.precondition must be one of {PRECONDITIONERS}, got {self.precondition!r}"
+            )
+
+
+class Solution(NamedTuple):
+    """The record of one RankSVM solve (batched solves give batched fields).
+
+    Attributes:
+      w: ``(D,)`` the primal solution ``w = Dᵀα``; ``None`` from :func:`solve_gram`,
+        which never sees the rows.
+      alpha: ``(t,)`` the dual solution, ``0 ≤ α ≤ C``, exactly 0 on masked rows.
+      objective: the primal value ``F(w)`` of problem (P) at the returned ``w``.
+      dual_objective: the dual value ``G(α) = Σα − ½αᵀQα`` (a lower bound on ``F*``).
+      gap: the duality gap ``F(w) − G(α) ≥ 0`` (computed as a sum of non-negative
+        terms, see the module docstring).
+      margins: ``(t,)`` the margins ``⟨w, d_i⟩ = (Qα)_i`` (0 on masked rows).
+      iterations: ``int32`` FISTA steps taken (a multiple of ``check_every``).
+      converged: ``bool``, ``gap ≤ tol·F + atol``.
+    """
+
+    w: Array | None
+    alpha: Array
+    objective: Array
+    dual_objective: Array
+    gap: Array
+    margins: Array
+    iterations: Array
+    converged: Array
+
+
+class PairSolution(NamedTuple):
+    """The two AEUS problems of one candidate row ``d = u − u_best``.
+
+    Attributes:
+      plus: the archive plus the constraint ``u ≻ u_best`` (row ``+d``).
+      minus: the archive plus the constraint ``u_best ≻ u`` (row ``−d``).
+
+    In both, ``alpha`` has ``t + 1`` entries: the archive's ``t`` rows, then the new
+    row's multiplier last.
+    """
+
+    plus: Solution
+    minus: Solution
+
+
+# --------------------------------------------------------------------------- #
+# Validation (eager, before anything is traced).
+# --------------------------------------------------------------------------- #
+
+
+def _check_positive_scalar(name: str, value, allow_zero: bool = False) -> None:
+    if isinstance(value, jax.core.Tracer):
+        return  # Traced values are not known until run time; nothing raises there.
+    arr = np.asarray(value)
+    real_number = np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+    if arr.ndim != 0 or not real_number:
+        raise ValueError(f"{name} must be a real scalar, got {value!r}")
+    v = float(arr)
+    ok = (v >= 0.0) if allow_zero else (v > 0.0)
+    if not (ok and math.isfinite(v)):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {v!r}")
+
+
+def _check_common(C, tol, atol, config) -> None:
+    _check_positive_scalar("C", C)
+    _check_positive_scalar("tol", tol)
+    _check_positive_scalar("atol", atol, allow_zero=True)
+    if not isinstance(config, SolverConfig):
+        raise ValueError(f"config must be a SolverConfig, got {type(config).__name__}")
+
+
+def _check_rows(name: str, x) -> tuple[int, int]:
+    shape = np.shape(x)
+    if len(shape) != 2 or shape[0] < 1 or shape[1] < 1:
+        raise ValueError(f"{name} must be a (t, D) matrix with t, D >= 1, got shape {shape}")
+    return shape
+
+
+def _check_mask(mask, t: int, name: str = "mask") -> None:
+    shape = np.shape(mask)
+    if shape != (t,):
+        raise ValueError(f"{name} must have shape ({t},) to match the rows, got {shape}")
+    if jnp.result_type(mask) != jnp.bool_:
+        raise ValueError(f"{name} must be boolean, got dtype {jnp.result_type(mask)}")
+
+
+def _check_vector(name: str, x, n: int) -> None:
+    if x is not None and np.shape(x) != (n,):
+        raise ValueError(f"{name} must be None or have shape ({n},), got {np.shape(x)}")
+
+
+def _float_dtype(x):
+    """float32 unless the input is already a wider float (float64 under x64)."""
+    return jnp.promote_types(jnp.result_type(x), jnp.float32)
+
+
+# --------------------------------------------------------------------------- #
+# Building blocks.
+# --------------------------------------------------------------------------- #
+
+
+def gram(diffs: Array, mask: Array) -> Array:
+    """The masked Gram matrix ``Q = D Dᵀ`` of the real rows.
+
+    Args:
+      diffs: ``(t, D)`` constraint rows; masked rows may hold anything.
+      mask: ``(t,)`` bool, the real rows.
+
+    Returns:
+      ``(t, t)`` with zero rows and columns for masked rows.
+    """
+    diffs = jnp.asarray(diffs)
+    rows = jnp.where(mask[:, None], diffs, 0).astype(_float_dtype(diffs))
+    return rows @ rows.T
+
+
+def lipschitz_bound(gram: Array, steps: int = 3) -> Array:
+    """An upper bound on ``λ_max(Q)`` for a symmetric PSD ``Q``: the step size ``1/L``.
+
+    ``λ_max(Q) ≤ ρ(|Q|) ≤ max_i (|Q| v)_i / v_i`` for every positive ``v``
+    (Perron–Frobenius and the Collatz–Wielandt formula: the right side is the
+    ``v``-weighted ∞-norm of ``|Q|``). ``v = 1`` gives Gershgorin's max absolute
+    row sum; each further power-iteration step on ``|Q|`` tightens it (on
+    behaviour-like problems from 1.57× λ_max to 1.16× after three). The minimum
+    over the ``steps`` vectors tried is returned, so the bound is never looser than
+    Gershgorin's, and it is provable, not estimated.
+
+    Args:
+      gram: ``(t, t)`` symmetric PSD.
+      steps: static number of vectors ``v`` (``steps`` matrix-vector products).
+
+    Returns:
+      A scalar ``L ≥ λ_max(Q)`` (0 only for the zero matrix).
+    """
+    a = jnp.abs(gram)
+    v = jnp.ones(gram.shape[0], gram.dtype)
+    bound = jnp.asarray(jnp.inf, gram.dtype)
+    for _ in range(steps):
+        av = a @ v
+        bound = jnp.minimum(bound, jnp.max(av / v))
+        # Keep v strictly positive (zero rows of |Q| would otherwise zero it).
+        v = av / jnp.maximum(jnp.max(av), jnp.finfo(gram.dtype).tiny) + 1e-3
+    return bound
+
+
+def primal_objective(w: Array, diffs: Array, mask: Array, C=100.0) -> Array:
+    """``F(w) = ½‖w‖² + C Σ_i max(0, 1 − ⟨w, d_i⟩)`` over the real rows, in D-space."""
+    diffs = jnp.asarray(diffs)
+    rows = jnp.where(mask[:, None], diffs, 0)
+    hinge = jnp.where(mask, jnp.maximum(0.0, 1.0 - rows @ w), 0.0)
+    return 0.5 * jnp.vdot(w, w) + C * jnp.sum(hinge)
+
+
+def _summary(alpha, q_alpha, C, real):
+    """Primal value, dual value and gap from ``α`` and ``Qα`` (t-space)."""
+    hinge = jnp.where(real, jnp.maximum(0.0, 1.0 - q_alpha), 0.0)
+    over = jnp.where(real, jnp.maximum(0.0, q_alpha - 1.0), 0.0)
+    quad = jnp.vdot(alpha, q_alpha)
+    primal = 0.5 * quad + C * jnp.sum(hinge)
+    dual = jnp.sum(alpha) - 0.5 * quad
+    gap = jnp.sum((C - alpha) * hinge + alpha * over)
+    return primal, dual, gap
+
+
+def _jacobi_scale(diagonal: Array, real: Array, precondition: str) -> Array:
+    """``s_i = 1/sqrt(Q_ii)`` on real non-zero rows (Jacobi), 1 elsewhere."""
+    if precondition == "none":
+        return jnp.ones_like(diagonal)
+    usable = real & (diagonal > 0)
+    return jnp.where(usable, jax.lax.rsqrt(jnp.where(usable, diagonal, 1.0)), 1.0)
+
+
+# --------------------------------------------------------------------------- #
+# The iteration: a problem, its state, and one block of FISTA steps.
+# --------------------------------------------------------------------------- #
+
+
+class _Problem(NamedTuple):
+    """One dual problem in scaled variables ``β`` (``α = s ⊙ β``, ``s = scale``):
+    ``min ½βᵀQ̃β − sᵀβ`` over ``0 ≤ β ≤ upper``, with ``Q̃ = S Q S``."""
+
+    q: Array  # (t, t) Q̃
+    scale: Array  # (t,) s
+    upper: Array  # (t,) C / s on real rows, 0 on masked rows
+    step: Array  # () 1 / L with L ≥ λ_max(Q̃)
+    C: Array
+    real: Array  # (t,) bool
+    tol: Array
+    atol: Array
+
+
+class _State(NamedTuple):
+    k: Array  # int32, steps taken
+    b: Array  # β_k
+    qb: Array  # Q̃β_k
+    b_prev: Array  # β_{k−1}
+    qb_prev: Array
+    theta: Array  # FISTA's θ_k
+    best_b: Array  # the iterate with the smallest relative gap so far
+    best_qb: Array
+    best_ratio: Array
+    ref_ratio: Array  # the relative gap at its last halving
+    since: Array  # steps since that halving
+    done: Array  # the gap test passed at the last check
+    best_done: Array  # ... and at the best iterate
+
+
+def _make_problem(q_scaled, scale, lipschitz, real, C, tol, atol) -> _Problem:
+    dtype = q_scaled.dtype
+    upper = jnp.where(real, C / scale, 0.0).astype(dtype)
+    step = 1.0 / jnp.maximum(lipschitz, jnp.finfo(dtype).tiny)
+    return _Problem(q_scaled, scale, upper, step, C, real, tol, atol)
+
+
+def _gram_problem(q, real, C, tol, atol, config) -> _Problem:
+    """The scaled problem of a (masked) Gram matrix ``q``."""
+    scale = _jacobi_scale(jnp.diagonal(q), real, config.precondition)
+    q_scaled = q * scale[:, None] * scale[None, :]
+    return _make_problem(q_scaled, scale, lipschitz_bound(q_scaled, config.lipschitz_steps), real, C, tol, atol)
+
+
+def _unscale(p: _Problem, b, qb):
+    # α = s ⊙ β, clipped so that rounding never puts it above C; Qα = (Q̃β) / s.
+    return jnp.minimum(p.scale * b, p.C), qb / p.scale
+
+
+def _measure(p: _Problem, b, qb):
+    primal, _, gap = _summary(*_unscale(p, b, qb), p.C, p.real)
+    ratio = gap / jnp.maximum(jnp.abs(primal), jnp.finfo(b.dtype).tiny)
+    return ratio, gap <= p.tol * jnp.abs(primal) + p.atol
+
+
+def _start(p: _Problem, alpha0) -> _State:
+    b = jnp.clip(jnp.where(p.real, alpha0 / p.scale, 0.0), 0.0, p.upper)
+    qb = p.q @ b
+    ratio, done = _measure(p, b, qb)
+    zero = jnp.zeros((), jnp.int32)
+    return _State(zero, b, qb, b, qb, jnp.ones((), b.dtype), b, qb, ratio, ratio, zero, done, done)
+
+
+def _block(p: _Problem, s: _State, check_every: int, restart: str) -> _State:
+    """``check_every`` FISTA steps (unrolled), then the restart and gap tests.
+
+    One matrix-vector product per step: the extrapolated point's gradient uses
+    ``Q̃y = Q̃β_k + m (Q̃β_k − Q̃β_{k−1})`` (``m`` the momentum), so only ``Q̃β_{k+1}``
+    is computed. The restart test (a reduction, costly next to a step at these
+    sizes) and the gap test run on the last step of the block.
+    """
+    b, qb, b_prev, qb_prev, theta = s.b, s.qb, s.b_prev, s.qb_prev, s.theta
+    for j in range(check_every):
+        theta_next = 0.5 * (1.0 + jnp.sqrt(1.0 + 4.0 * theta * theta))
+        momentum = (theta - 1.0) / theta_next
+        y = b + momentum * (b - b_prev)
+        qy = qb + momentum * (qb - qb_prev)
+        b_next = jnp.clip(y - p.step * (qy - p.scale), 0.0, p.upper)
+        qb_next = p.q @ b_next
+        if j == check_every - 1 and restart != "none":
+            if restart == "gradient":
+                # O'Donoghue & Candès: restart when the step opposes the momentum.
+                reset = jnp.vdot(y - b_next, b_next - b) > 0.0
+            else:
+                f_next = 0.5 * jnp.vdot(b_next, qb_next) - jnp.vdot(p.scale, b_next)
+                f_now = 0.5 * jnp.vdot(b, qb) - jnp.vdot(p.scale, b)
+                reset = f_next > f_now
+            theta_next = jnp.where(reset, jnp.ones_like(theta_next), theta_next)
+        b, qb, b_prev, qb_prev, theta = b_next, qb_next, b, qb, theta_next
+    ratio, done = _measure(p, b, qb)
+    better = ratio < s.best_ratio
+    halved = ratio <= 0.5 * s.ref_ratio
+    return _State(
+        k=s.k + check_every,
+        b=b,
+        qb=qb,
+        b_prev=b_prev,
+        qb_prev=qb_prev,
+        theta=theta,
+        best_b=jnp.where(better, b, s.best_b),
+        best_qb=jnp.where(better, qb, s.best_qb),
+        best_ratio=jnp.where(better, ratio, s.best_ratio),
+        ref_ratio=jnp.where(halved, ratio, s.ref_ratio),
+        since=jnp.where(halved, 0, s.since + check_every),
+        done=done,
+        best_done=jnp.where(better, done, s.best_done),
+    )
+
+
+def _running(s: _State, config: SolverConfig):
+    return (s.k < config.max_iter) & jnp.logical_not(s.done) & (s.since < config.patience)
+
+
+def _outcome(p: _Problem, s: _State):
+    """``(α, Qα, iterations, converged)`` of the best iterate."""
+    alpha, q_alpha = _unscale(p, s.best_b, s.best_qb)
+    return alpha, q_alpha, s.k, s.best_done
+
+
+def _iterate(p: _Problem, alpha0, config: SolverConfig):
+    """FISTA until the gap test passes, ``max_iter``, or no progress for ``patience``."""
+    state = jax.lax.while_loop(
+        lambda s: _running(s, config),
+        lambda s: _block(p, s, config.check_every, config.restart),
+        _start(p, alpha0),
+    )
+    return _outcome(p, state)
+
+
+def _queue(load, n: int, config: SolverConfig, slots: int, refill: int):
+    """Solve ``n`` problems ``slots`` at a time; a stopped problem's slot takes the next.
+
+    A vmapped batch runs until its slowest member stops, so with iteration counts
+    that vary by 2× inside a batch half of the work is wasted. Here the batch is a
+    set of slots: after every block, stopped problems are written out; once
+    ``refill // 2`` slots are empty, up to ``refill`` of them are loaded with the
+    next problems (``load(idx)`` returns the batched ``_Problem`` and warm starts
+    of problems ``idx``). Returns the batched ``(α, Qα, iterations, converged)``
+    of all ``n``, each problem having taken exactly the steps it would alone.
+    """
+    width = min(slots, n)
+    refill = min(refill, width)
+    threshold = max(1, refill // 2)
+    block = jax.vmap(lambda p, s: _block(p, s, config.check_every, config.restart))
+    running = jax.vmap(lambda s: _running(s, config))
+
+    def fetch(idx):
+        p, alpha0 = load(idx)
+        return p, jax.vmap(_start)(p, alpha0)
+
+    problems, states = fetch(jnp.arange(width, dtype=jnp.int32))
+    t, dtype = states.b.shape[1], states.b.dtype
+    out = (jnp.zeros((n, t), dtype), jnp.zeros((n, t), dtype), jnp.zeros(n, jnp.int32), jnp.zeros(n, bool))
+    slot = jnp.arange(width, dtype=jnp.int32)  # the problem in each slot; n = empty
+
+    def load_into(args):
+        problems, states, slot, nxt = args
+        empty = slot >= n
+        pos = jnp.argsort(jnp.logical_not(empty), stable=True)[:refill]  # empty slots first
+        new = nxt + jnp.arange(refill, dtype=jnp.int32)
+        ok = empty[pos] & (new < n)
+        fresh_p, fresh_s = fetch(jnp.minimum(new, n - 1))
+        target = jnp.where(ok, pos, width)  # out of range: dropped
+
+        def put(old, value):
+            return old.at[target].set(value, mode="drop")
+
+        problems = jax.tree_util.tree_map(put, problems, fresh_p)
+        states = jax.tree_util.tree_map(put, states, fresh_s)
+        slot = put(slot, new)
+        return problems, states, slot, nxt + jnp.sum(ok, dtype=jnp.int32)
+
+    def body(carry):
+        problems, states, slot, nxt, out = carry
+        # Only running problems advance (a warm start may already be converged).
+        advance = running(states)
+        states = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(advance.reshape((-1,) + (1,) * (new.ndim - 1)), new, old),
+            block(problems, states),
+            states,
+        )
+        stop = jnp.logical_not(running(states)) & (slot < n)
+        result = jax.vmap(_outcome)(problems, states)
+        where = jnp.where(stop, slot, n)
+        out = tuple(o.at[where].set(r, mode="drop") for o, r in zip(out, result))
+        slot = jnp.where(stop, n, slot)
+        # Refill once enough slots are empty (every refill costs the same few
+        # dozen small gathers and scatters, whatever the number of slots filled).
+        refilling = (nxt < n) & (jnp.sum(slot >= n) >= threshold)
+        problems, states, slot, nxt = jax.lax.cond(
+            refilling, load_into, lambda a: a, (problems, states, slot, nxt)
+        )
+        return problems, states, slot, nxt, out
+
+    init = (problems, states, slot, jnp.asarray(width, jnp.int32), out)
+    *_, out = jax.lax.while_loop(lambda c: jnp.any(c[2] < n), body, init)
+    return out
+
+
+def _record(w, alpha, q_alpha, C, real, k, converged) -> Solution:
+    primal, dual, gap = _summary(alpha, q_alpha, C, real)
+    return Solution(
+        w=w,
+        alpha=alpha,
+        objective=primal,
+        dual_objective=dual,
+        gap=gap,
+        margins=jnp.where(real, q_alpha, 0.0),
+        iterations=k,
+        converged=converged,
+    )
+
+
+def _leaves(dtype, *values):
+    return tuple(jnp.asarray(v, dtype) for v in values)
+
+
+# --------------------------------------------------------------------------- #
+# One problem per call (vmap to batch).
+# --------------------------------------------------------------------------- #
+
+
+def solve_gram(
+    gram: Array,
+    mask: Array,
+    C=100.0,
+    alpha0: Array | None = None,
+    *,
+    tol=DEFAULT_TOL,
+    atol=0.0,
+    config: SolverConfig = SolverConfig(),
+) -> Solution:
+    """Solve the dual (D) from its Gram matrix ``Q = D Dᵀ``; ``w`` is not formed.
+
+    Args:
+      gram: ``(t, t)`` symmetric PSD Gram matrix of the rows.
+      mask: ``(t,)`` bool, the real rows; masked rows and columns of ``gram`` are
+        ignored (may hold anything).
+      C: soft-margin weight ``> 0`` (dynamic: may be traced or vmapped).
+      alpha0: optional ``(t,)`` warm start; it is clipped into the box.
+      tol: relative gap tolerance ``> 0``: stop when ``gap ≤ tol·F + atol``.
+      atol: absolute gap tolerance ``≥ 0``.
+      config: static :class:`SolverConfig`.
+
+    Returns:
+      A :class:`Solution` with ``w=None``.
+    """
+    shape = np.shape(gram)
+    if len(shape) != 2 or shape[0] != shape[1] or shape[0] < 1:
+        raise ValueError(f"gram must be a square (t, t) matrix with t >= 1, got shape {shape}")
+    _check_mask(mask, shape[0])
+    _check_vector("alpha0", alpha0, shape[0])
+    _check_common(C, tol, atol, config)
+    return _solve_gram(gram, mask, C, alpha0, tol, atol, config)
+
+
+@functools.partial(jax.jit, static_argnums=6)
+def _solve_gram(gram, mask, C, alpha0, tol, atol, config):
+    gram = jnp.asarray(gram)
+    dtype = _float_dtype(gram)
+    q = jnp.where(mask[:, None] & mask[None, :], gram, 0).astype(dtype)
+    C, tol, atol = _leaves(dtype, C, tol, atol)
+    start = jnp.zeros(q.shape[0], dtype) if alpha0 is None else jnp.asarray(alpha0, dtype)
+    p = _gram_problem(q, mask, C, tol, atol, config)
+    alpha, q_alpha, k, done = _iterate(p, start, config)
+    return _record(None, alpha, q_alpha, C, mask, k, done)
+
+
+def solve(
+    diffs: Array,
+    mask: Array,
+    C=100.0,
+    alpha0: Array | None = None,
+    *,
+    tol=DEFAULT_TOL,
+    atol=0.0,
+    config: SolverConfig = SolverConfig(),
+) -> Solution:
+    """Solve RankSVM (P) for one set of constraint rows.
+
+    Forms ``Q = D Dᵀ`` (``t × t``), runs :func:`solve_gram`, and recovers
+    ``w = Dᵀα``. Batch with ``jax.vmap`` (over any of ``diffs``, ``mask``, ``C``,
+    ``alpha0``, ``tol``, ``atol``).
+
+    Args:
+      diffs: ``(t, D)``; row ``i`` = preferred minus less-preferred behaviour.
+      mask: ``(t,)`` bool, the real rows (fixed capacity; masked rows never matter).
+      C: soft-margin weight ``> 0`` (SPEC default 100).
+      alpha0: optional ``(t,)`` warm start (e.g. a previous solution's ``alpha``).
+      tol, atol, config: see :func:`solve_gram`.
+
+    Returns:
+      A :class:`Solution` (``w`` is ``(D,)``).
+    """
+    t, _ = _check_rows("diffs", diffs)
+    _check_mask(mask, t)
+    _check_vector("alpha0", alpha0, t)
+    _check_common(C, tol, atol, config)
+    return _solve(diffs, mask, C, alpha0, tol, atol, config)
+
+
+@functools.partial(jax.jit, static_argnums=6)
+def _solve(diffs, mask, C, alpha0, tol, atol, config):
+    diffs = jnp.asarray(diffs)
+    rows = jnp.where(mask[:, None], diffs, 0).astype(_float_dtype(diffs))
+    sol = _solve_gram(rows @ rows.T, mask, C, alpha0, tol, atol, config)
+    return sol._replace(w=sol.alpha @ rows)
+
+
+class _Archive(NamedTuple):
+    """What the AEUS pair problems share: the archive's rows, scaled Gram matrix,
+    Jacobi scale and Lipschitz bound, and its solution."""
+
+    rows: Array  # (t, D), masked rows zeroed
+    real: Array  # (t,)
+    q_scaled: Array  # (t, t)
+    scale: Array  # (t,)
+    lipschitz: Array  # ()
+    alpha: Array  # (t,)
+
+
+def _archive(archive_diffs, archive_mask, alpha_archive, archive_gram, dtype, config) -> _Archive:
+    real = archive_mask
+    rows = jnp.where(real[:, None], archive_diffs, 0).astype(dtype)
+    if archive_gram is None:
+        q = rows @ rows.T
+    else:
+        q = jnp.where(real[:, None] & real[None, :], archive_gram, 0).astype(dtype)
+    scale = _jacobi_scale(jnp.diagonal(q), real, config.precondition)
+    q_scaled = q * scale[:, None] * scale[None, :]
+    lipschitz = lipschitz_bound(q_scaled, config.lipschitz_steps)
+    t = rows.shape[0]
+    alpha = jnp.zeros(t, dtype) if alpha_archive is None else jnp.where(real, alpha_archive, 0).astype(dtype)
+    return _Archive(rows, real, q_scaled, scale, lipschitz, alpha)
+
+
+def _pair_problem(a: _Archive, cross, sq, sign, C, tol, atol, config):
+    """The archive plus the row ``sign·d`` (``cross = D_A d``, ``sq = ‖d‖²``).
+
+    ``[[Q_A, ±c], [±cᵀ, ‖d‖²]]`` is scaled with the archive's Jacobi scale and the
+    new row's own; ``λ_max ≤ λ_max(Q̃_A) + s²‖d‖²`` since the scaled augmented rows
+    are the archive's plus one, so ``L = L_A + s²‖d‖²``. Returns the problem and its
+    warm start ``(α_A, 0)``."""
+    dtype = a.q_scaled.dtype
+    real = jnp.concatenate([a.real, jnp.ones((1,), bool)])
+    s_new = _jacobi_scale(sq[None], jnp.ones((1,), bool), config.precondition)
+    col = sign * cross * a.scale * s_new[0]
+    sq_scaled = sq * s_new[0] ** 2
+    q = jnp.concatenate(
+        [jnp.concatenate([a.q_scaled, col[:, None]], 1), jnp.concatenate([col, sq_scaled[None]])[None]], 0
+    )
+    scale = jnp.concatenate([a.scale, s_new])
+    p = _make_problem(q, scale, a.lipschitz + sq_scaled, real, C, tol, atol)
+    return p, jnp.concatenate([a.alpha, jnp.zeros((1,), dtype)])
+
+
+def _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config):
+    t, dim = _check_rows("archive_diffs", archive_diffs)
+    _check_mask(archive_mask, t, "archive_mask")
+    _check_vector("alpha_archive", alpha_archive, t)
+    if archive_gram is not None and np.shape(archive_gram) != (t, t):
+        raise ValueError(
+            f"archive_gram must be None or have shape ({t}, {t}), got {np.shape(archive_gram)}"
+        )
+    _check_common(C, tol, atol, config)
+    return t, dim
+
+
+def solve_pair(
+    archive_diffs: Array,
+    archive_mask: Array,
+    alpha_archive: Array | None,
+    new_diff: Array,
+    C=100.0,
+    *,
+    archive_gram: Array | None = None,
+    tol=DEFAULT_TOL,
+    atol=0.0,
+    config: SolverConfig = SolverConfig(),
+) -> PairSolution:
+    """The AEUS pair: the archive's problem plus ``+d`` and, separately, ``−d``.
+
+    With ``D_A`` the archive rows, ``Q_A = D_A D_Aᵀ`` and ``c = D_A d``, the
+    augmented Gram matrix is ``[[Q_A, ±c], [±cᵀ, ‖d‖²]]``: the two directions differ
+    only in the sign of the cross term. ``Q_A``, its scaling and its Lipschitz
+    bound are computed once (under ``vmap`` over ``new_diff`` they stay unbatched;
+    or pass ``archive_gram``), each candidate costs ``c`` (``t·D``); both solves
+    warm-start from ``(α_A, 0)``. For many candidates :func:`solve_pairs` is faster.
+
+    For AEUS (SPEC §3), with ``U`` the ``(K, D)`` behaviours of one candidate::
+
+        pair = jax.vmap(solve_pair, in_axes=(None, None, None, 0))(A, m, alpha_A, U - u_best)
+        aeus = jnp.mean(jnp.sum(pair.plus.w * U, -1) / pair.plus.objective
+                        + pair.minus.w @ u_best / pair.minus.objective)
+
+    Args:
+      archive_diffs: ``(t, D)`` the archive's constraint rows (fixed capacity).
+      archive_mask: ``(t,)`` bool, its real rows.
+      alpha_archive: ``(t,)`` the archive's own dual solution (``solve(...).alpha``)
+        or ``None`` for a cold start.
+      new_diff: ``(D,)`` the new row ``d = u − u_best``; it is always a real row.
+      C: soft-margin weight ``> 0``.
+      archive_gram: optional precomputed ``(t, t)`` Gram matrix of the archive rows
+        (e.g. kept by the archive); computed here otherwise.
+      tol, atol, config: see :func:`solve_gram`.
+
+    Returns:
+      A :class:`PairSolution`; each part has ``w`` ``(D,)`` and ``alpha``
+      ``(t + 1,)`` (the new row last).
+    """
+    _, dim = _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config)
+    if np.shape(new_diff) != (dim,):
+        raise ValueError(
+            f"new_diff must have shape ({dim},) to match archive_diffs, got {np.shape(new_diff)}"
+        )
+    return _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config)
+
+
+@functools.partial(jax.jit, static_argnums=8)
+def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config):
+    archive_diffs = jnp.asarray(archive_diffs)
+    new_diff = jnp.asarray(new_diff)
+    dtype = jnp.promote_types(_float_dtype(archive_diffs), _float_dtype(new_diff))
+    a = _archive(archive_diffs, archive_mask, alpha_archive, archive_gram, dtype, config)
+    C, tol, atol = _leaves(dtype, C, tol, atol)
+    d = new_diff.astype(dtype)
+    cross, sq = a.rows @ d, jnp.vdot(d, d)
+
+    def one_direction(sign):
+        p, start = _pair_problem(a, cross, sq, sign, C, tol, atol, config)
+        alpha, q_alpha, k, done = _iterate(p, start, config)
+        w = alpha[:-1] @ a.rows + (sign * alpha[-1]) * d
+        return _record(w, alpha, q_alpha, C, p.real, k, done)
+
+    # Two loops one after the other: under an outer vmap this keeps one batch
+    # dimension, which XLA's CPU matrix-vector products handle much faster (1.5×)
+    # than a nested vmap over the sign.
+    plus = one_direction(jnp.asarray(1.0, dtype))
+    minus = one_direction(jnp.asarray(-1.0, dtype))
+    return PairSolution(plus=plus, minus=minus)
+
+
+# --------------------------------------------------------------------------- #
+# Many problems per call (a work queue over slots).
+# --------------------------------------------------------------------------- #
+
+
+def _check_queue(slots, refill) -> None:
+    for name, value in (("slots", slots), ("refill", refill)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"{name} must be an int >= 1, got {value!r}")
+
+
+def solve_pairs(
+    archive_diffs: Array,
+    archive_mask: Array,
+    alpha_archive: Array | None,
+    new_diffs: Array,
+    C=100.0,
+    *,
+    archive_gram: Array | None = None,
+    tol=DEFAULT_TOL,
+    atol=0.0,
+    config: SolverConfig = SolverConfig(),
+    slots: int = 64,
+    refill: int = 16,
+) -> PairSolution:
+    """:func:`solve_pair` for ``n`` candidate rows at once, through a work queue.
+
+    ``jax.vmap(solve_pair)`` runs a batch until its slowest member stops, and
+    warm-started pair problems vary a lot (on the benchmark the slowest of 32 took
+    twice the mean). Here ``slots`` problems iterate together; after every block
+    of ``config.check_every`` steps the stopped ones are written out and, once
+    ``refill // 2`` slots are free, up to ``refill`` of them take the next
+    problems. The ``2n`` problems share the archive's Gram matrix, scaling and
+    Lipschitz bound; each costs its cross term (one ``(n, D) × (D, t)`` product for
+    all) and its own iterations. The results equal ``vmap(solve_pair)``'s up to
+    the tolerance (the iterations are the same; only the schedule differs).
+
+    For AEUS over ``P`` candidates × ``K`` trajectories ``U`` ``(P, K, D)``::
+
+        pair = solve_pairs(A, m, alpha_A, (U - u_best).reshape(P * K, D))
+        plus = jnp.sum(pair.plus.w * U.reshape(P * K, D), -1) / pair.plus.objective
+        minus = pair.minus.w @ u_best / pair.minus.objective
+        aeus = jnp.mean((plus + minus).reshape(P, K), axis=1)
+
+    Args:
+      archive_diffs, archive_mask, alpha_archive, C, archive_gram, tol, atol:
+        as in :func:`solve_pair` (scalars ``C``, ``tol``, ``atol``).
+      new_diffs: ``(n, D)`` candidate rows ``d = u − u_best``.
+      config: static :class:`SolverConfig`.
+      slots: static number of problems iterated together.
+      refill: static maximum number of slots refilled at once.
+
+    Returns:
+      A :class:`PairSolution` whose fields have a leading ``n`` axis.
+    """
+    _, dim = _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config)
+    shape = np.shape(new_diffs)
+    if len(shape) != 2 or shape[1] != dim or shape[0] < 1:
+        raise ValueError(f"new_diffs must have shape (n, {dim}) with n >= 1, got {shape}")
+    _check_queue(slots, refill)
+    return _solve_pairs(archive_diffs, archive_mask, alpha_archive, new_diffs, C, archive_gram, tol, atol,
+                        config, slots, refill)
+
+
+@functools.partial(jax.jit, static_argnums=(8, 9, 10))
+def _solve_pairs(archive_diffs, archive_mask, alpha_archive, new_diffs, C, archive_gram, tol, atol,
+                 config, slots, refill):
+    archive_diffs = jnp.asarray(archive_diffs)
+    new_diffs = jnp.asarray(new_diffs)
+    dtype = jnp.promote_types(_float_dtype(archive_diffs), _float_dtype(new_diffs))
+    a = _archive(archive_diffs, archive_mask, alpha_archive, archive_gram, dtype, config)
+    C, tol, atol = _leaves(dtype, C, tol, atol)
+    d = new_diffs.astype(dtype)
+    n = d.shape[0]
+    cross = d @ a.rows.T  # (n, t): one matrix product for all candidates
+    sq = jnp.sum(d * d, axis=1)
+    signs = jnp.array([1.0, -1.0], dtype)
+
+    def load(idx):
+        # problems 0..n-1: plus, n..2n-1: minus
+        cand, sign = idx % n, signs[idx // n]
+        return jax.vmap(lambda c, s, g: _pair_problem(a, c, s, g, C, tol, atol, config))(
+            cross[cand], sq[cand], sign
+        )
+
+    alpha, q_alpha, k, done = _queue(load, 2 * n, config, slots, refill)
+    sign = jnp.repeat(signs, n)
+    w = alpha[:, :-1] @ a.rows + (sign * alpha[:, -1])[:, None] * jnp.concatenate([d, d])
+    real = jnp.concatenate([a.real, jnp.ones((1,), bool)])
+    rec = jax.vmap(lambda w_, al, qa, k_, dn: _record(w_, al, qa, C, real, k_, dn))(w, alpha, q_alpha, k, done)
+    return PairSolution(
+        plus=jax.tree_util.tree_map(lambda x: x[:n], rec),
+        minus=jax.tree_util.tree_map(lambda x: x[n:], rec),
+    )

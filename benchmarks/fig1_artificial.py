@@ -1,0 +1,238 @@
+"""Fig. 1 of the paper: the artificial active-ranking study (SPEC §6).
+
+For each dimension d and each run: a target ``w*`` uniform on the L2 unit
+sphere, a fixed pool S of 1000 points uniform on the L1 unit sphere (normalised
+Laplace draws; ``--pool simplex``: Dirichlet(1), the ablation), a first point
+``u_0`` of S drawn at random. Each iteration a criterion picks a point of S not
+queried yet, the noiseless expert compares it with ``u_best`` using ``w*``, the
+constraint joins the archive, and the performance is ``⟨u_best, w*⟩``.
+
+Criteria: AEUS (Eq. (ct), ``april_jax.criteria.aeus`` over the pool), eEUS (10,000
+hit-and-run samples of the version space, ``april_jax.version_space``), Random,
+Max-Coord (largest L∞ norm, without replacement). Runs are batched with vmap;
+the iteration is jitted once per (method, dimension).
+
+    python benchmarks/fig1_artificial.py                       # the full study
+    python benchmarks/fig1_artificial.py --dims 10 --runs 11 --iterations 30
+
+Writes ``OUT/results.csv`` (tidy: ``method,dim,run,iteration,value``, iteration
+= comparisons made so far, from 1) and ``OUT/fig1.png`` (one panel per
+dimension, mean with a band from the 25th to the 75th percentile), prints a
+summary table and the wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import sys
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from april_jax import archive as A
+from april_jax import criteria
+from april_jax import version_space as V
+
+METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
+POOL_SIZE = 1000
+
+
+class RunState(NamedTuple):
+    ranking: A.Ranking
+    queried: jax.Array  # (M,) bool
+    best: jax.Array  # () int32, pool index of u_best
+    samples: jax.Array  # (N, d) version-space samples (eEUS only; else (1, d))
+    key: jax.Array
+
+
+def make_problem(key, dim, pool):
+    """w* (d,) uniform on the L2 sphere; S (M, d) on the L1 sphere or simplex."""
+    k_w, k_s = jax.random.split(key)
+    w = jax.random.normal(k_w, (dim,))
+    w = w / jnp.linalg.norm(w)
+    if pool == "l1":
+        s = jax.random.laplace(k_s, (POOL_SIZE, dim))
+        s = s / jnp.sum(jnp.abs(s), axis=1, keepdims=True)
+    else:
+        s = jax.random.dirichlet(k_s, jnp.ones(dim), (POOL_SIZE,))
+    return w, s
+
+
+def init_state(key, pool, iterations, num_samples, with_samples):
+    k0, k_ball, k_run = jax.random.split(key, 3)
+    first = jax.random.randint(k0, (), 0, POOL_SIZE)
+    dim = pool.shape[1]
+    ranking = A.add(A.init_ranking(iterations + 1, dim), pool[first], jnp.bool_(False))
+    samples = (V.uniform_ball(k_ball, num_samples, dim) if with_samples
+               else jnp.zeros((1, dim), jnp.float32))
+    return RunState(ranking, jnp.zeros(POOL_SIZE, bool).at[first].set(True),
+                    first.astype(jnp.int32), samples, k_run)
+
+
+def make_step(method, sampler):
+    """One comparison for one run: choose, ask the expert, update."""
+
+    def step(state: RunState, w_star, pool):
+        key, k_sel, k_vs = jax.random.split(state.key, 3)
+        u_best = pool[state.best]
+        samples = state.samples
+        if method == "AEUS":
+            scores = criteria.aeus(state.ranking, pool[:, None, :]).value
+            idx = jnp.argmax(jnp.where(state.queried, -jnp.inf, scores)).astype(jnp.int32)
+        elif method == "eEUS":
+            vs = V.sample_version_space(k_vs, state.ranking.rows(), state.ranking.mask,
+                                        samples, sampler)
+            samples = vs.samples
+            idx = V.select_eeus(samples, pool, u_best, state.queried)
+        elif method == "Random":
+            idx = V.select_random(k_sel, state.queried)
+        else:
+            idx = V.select_max_coord(pool, state.queried)
+        u = pool[idx]
+        new_wins = u @ w_star > u_best @ w_star
+        ranking = A.add(state.ranking, u, new_wins)
+        best = jnp.where(new_wins, idx, state.best).astype(jnp.int32)
+        new = RunState(ranking, state.queried.at[idx].set(True), best, samples, key)
+        return new, pool[best] @ w_star
+
+    return step
+
+
+def run_method(method, dim, args, keys, progress):
+    problems = jax.vmap(lambda k: make_problem(k, dim, args.pool))(keys)
+    w_star, pools = problems
+    sampler = V.SamplerConfig()
+    with_samples = method == "eEUS"
+    init = jax.jit(jax.vmap(lambda k, p: init_state(
+        jax.random.fold_in(k, 1), p, args.iterations, sampler.num_samples, with_samples)))
+    state = init(keys, pools)
+    step = jax.jit(jax.vmap(make_step(method, sampler)))
+    values = np.zeros((len(keys), args.iterations), np.float32)
+    for it in range(args.iterations):
+        state, value = step(state, w_star, pools)
+        values[:, it] = np.asarray(value)
+        progress(1)
+    best_possible = np.asarray(jnp.max(pools @ w_star[:, :, None], axis=(1, 2)))
+    return values, best_possible
+
+
+def _progress(total):
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        done = [0]
+
+        def tick(n):
+            done[0] += n
+            if done[0] % max(1, total // 20) == 0 or done[0] == total:
+                print(f"  {done[0]}/{total} iterations", file=sys.stderr, flush=True)
+        return tick, lambda: None
+    bar = tqdm(total=total, unit="it", desc="fig1", file=sys.stderr)
+    return bar.update, bar.close
+
+
+def write_csv(path, rows):
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "dim", "run", "iteration", "value"])
+        w.writerows(rows)
+    os.replace(tmp, path)
+
+
+def plot(path, results, dims, methods):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(dims)
+    cols = 2 if n > 1 else 1
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(6 * cols, 4 * rows), squeeze=False)
+    for ax, dim in zip(axes.flat, dims):
+        for method in methods:
+            v = results[(method, dim)][0]
+            x = np.arange(1, v.shape[1] + 1)
+            mean = v.mean(0)
+            lo, hi = np.percentile(v, [25, 75], axis=0)
+            line, = ax.plot(x, mean, label=method)
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15)
+        ax.set(title=f"d = {dim}", xlabel="pairwise comparisons", ylabel="⟨u_best, w*⟩")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.suptitle(f"Artificial active ranking (mean, 25–75 % band, {results[(methods[0], dims[0])][0].shape[0]} runs)")
+    fig.tight_layout()
+    tmp = path + ".tmp.png"
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dims", type=int, nargs="+", default=[10, 20, 50, 100])
+    ap.add_argument("--runs", type=int, default=101)
+    ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="results/fig1")
+    ap.add_argument("--pool", choices=["l1", "simplex"], default="l1")
+    ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    args = ap.parse_args(argv)
+    for name in ("runs", "iterations"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.iterations >= POOL_SIZE:
+        ap.error(f"--iterations must be < the pool size {POOL_SIZE}, got {args.iterations}")
+    for d in args.dims:
+        if d < 2:
+            ap.error(f"--dims must be >= 2, got {d}")
+    os.makedirs(args.out, exist_ok=True)
+
+    t_start = time.perf_counter()
+    tick, close = _progress(len(args.dims) * len(args.methods) * args.iterations)
+    results, timing = {}, {}
+    for dim in args.dims:
+        keys = jax.random.split(jax.random.fold_in(jax.random.key(args.seed), dim), args.runs)
+        for method in args.methods:
+            t0 = time.perf_counter()
+            results[(method, dim)] = run_method(method, dim, args, keys, tick)
+            timing[(method, dim)] = time.perf_counter() - t0
+    close()
+    wall = time.perf_counter() - t_start
+
+    rows = []
+    for (method, dim), (v, _) in results.items():
+        for run in range(v.shape[0]):
+            for it in range(v.shape[1]):
+                rows.append((method, dim, run, it + 1, f"{v[run, it]:.6g}"))
+    write_csv(os.path.join(args.out, "results.csv"), rows)
+    try:
+        plot(os.path.join(args.out, "fig1.png"), results, args.dims, args.methods)
+        wrote_png = True
+    except ImportError:
+        wrote_png = False
+
+    marks = [m for m in (5, 10, 20, 50, 100) if m <= args.iterations]
+    print(f"\nFig. 1 reproduction: pool {args.pool}, {args.runs} runs, {args.iterations} comparisons, seed {args.seed}")
+    print("mean ⟨u_best, w*⟩ / max over the pool (± standard error of the mean) after n comparisons\n")
+    print("| d | method | " + " | ".join(f"n={m}" for m in marks) + " | time (s) |")
+    print("|---|---|" + "---:|" * len(marks) + "---:|")
+    for dim in args.dims:
+        for method in args.methods:
+            v, best = results[(method, dim)]
+            r = v / best[:, None]
+            cells = [f"{r[:, m - 1].mean():.3f} ± {r[:, m - 1].std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0:.3f}"
+                     for m in marks]
+            print(f"| {dim} | {method} | " + " | ".join(cells) + f" | {timing[(method, dim)]:.1f} |")
+    print(f"\nwall time {wall:.1f} s on {jax.devices()[0].platform} ({os.cpu_count()} CPUs)")
+    print(f"wrote {os.path.join(args.out, 'results.csv')}" + (f" and {os.path.join(args.out, 'fig1.png')}" if wrote_png else ""))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,65 @@
+"""AEUS against its definition, its closed form, and the greedy utility."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from april_jax import archive as A
+from april_jax import criteria, ranksvm
+
+
+def _ranking(key, n, dim, capacity=16):
+    r = A.init_ranking(capacity, dim)
+    for i in range(n):
+        k1, k2 = jax.random.split(jax.random.fold_in(key, i))
+        u = jax.random.dirichlet(k1, jnp.ones(dim))
+        r = A.add(r, u, jax.random.bernoulli(k2))
+    return r
+
+
+def test_empty_archive_closed_form():
+    r = A.add(A.init_ranking(4, 8), jnp.full(8, 1 / 8), jnp.bool_(False))
+    cands = jax.random.dirichlet(jax.random.key(0), jnp.ones(8), (6, 2))
+    got = criteria.aeus(r, cands)
+    expect = 2 * jnp.sum((cands - 1 / 8) ** 2, axis=-1)
+    assert float(jnp.min(jnp.sum((cands - 1 / 8) ** 2, -1))) >= 1 / 100  # in the closed form's range
+    np.testing.assert_allclose(got.per_trajectory, expect, rtol=1e-4)
+    np.testing.assert_allclose(got.value, expect.mean(-1), rtol=1e-4)
+
+
+@pytest.mark.parametrize("n, pad", [(3, 0), (9, 5)])
+def test_aeus_equals_two_independent_solves(n, pad):
+    r = _ranking(jax.random.key(n), n, 10)
+    dim = 10 + pad
+    cands = jax.random.dirichlet(jax.random.key(7), jnp.ones(dim), (4, 3))
+    got = criteria.aeus(r, cands)
+    rows, best = r.rows(dim), r.best_vector(dim)
+    mask = jnp.concatenate([r.mask, jnp.array([True])])
+    for p in range(4):
+        ref = []
+        for k in range(3):
+            u = cands[p, k]
+            sp = ranksvm.solve(jnp.concatenate([rows, (u - best)[None]]), mask, 100.0)
+            sm = ranksvm.solve(jnp.concatenate([rows, (best - u)[None]]), mask, 100.0)
+            ref.append(float(sp.w @ u / sp.objective + sm.w @ best / sm.objective))
+        np.testing.assert_allclose(got.per_trajectory[p], ref, rtol=2e-3, atol=1e-6)
+    assert bool(jnp.all(got.converged))
+
+
+def test_aeus_jit_and_vmap_over_runs():
+    rs = [_ranking(jax.random.key(i), 5, 6) for i in range(3)]
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *rs)
+    cands = jax.random.dirichlet(jax.random.key(9), jnp.ones(6), (3, 2, 1))
+    batched = jax.jit(jax.vmap(criteria.aeus))(stacked, cands)
+    for i, r in enumerate(rs):
+        one = criteria.aeus(r, cands[i])
+        np.testing.assert_allclose(batched.value[i], one.value, rtol=1e-4)
+
+
+def test_utility_is_the_archive_solution():
+    r = _ranking(jax.random.key(3), 6, 5)
+    sol = ranksvm.solve(r.rows(), r.mask, 100.0)
+    cands = jax.random.dirichlet(jax.random.key(4), jnp.ones(5), (7, 2))
+    np.testing.assert_allclose(criteria.utility(r, cands), (cands @ sol.w).mean(-1),
+                               rtol=1e-3, atol=1e-5)
