@@ -43,7 +43,8 @@ class AEUSValue(NamedTuple):
 
 
 def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
-         config: ranksvm.SolverConfig = ranksvm.SolverConfig()) -> AEUSValue:
+         config: ranksvm.SolverConfig = ranksvm.SolverConfig(),
+         chunk: int = 44) -> AEUSValue:
     """AEUS (Eq. (ct)) of candidates against a ranking with at least one vector.
 
     Args:
@@ -52,23 +53,38 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
         ``D' ≥ ranking.dim`` (archived vectors are zero-padded: they are 0 on
         the candidates' private cluster dimensions).
       C: RankSVM soft-margin weight.
+      chunk: trajectories solved together (static). The problems of a chunk
+        run in one vmapped loop until its slowest member converges, and the
+        chunks run one after the other: small chunks waste fewer steps and
+        keep their Gram matrices in cache (44, four candidates of K = 11, was
+        2.6x faster than one batch of 2816 in benchmarks/throughput_aeus.py).
     Returns:
       :class:`AEUSValue`; ``value`` has the candidates' leading shape.
 
     The 2K problems per candidate warm-start from the archive's own dual
     solution and share its Gram matrix (:func:`ranksvm.solve_pair`).
     """
+    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+        raise ValueError(f"aeus: chunk must be an integer >= 1, got {chunk!r}")
     dim = candidates.shape[-1]
     rows = ranking.rows(dim)
     u_best = ranking.best_vector(dim)
     flat = candidates.reshape(-1, dim)
-    pair = jax.vmap(
-        lambda d: ranksvm.solve_pair(rows, ranking.mask, ranking.alpha, d, C, config=config)
-    )(flat - u_best[None, :])
-    plus = jnp.sum(pair.plus.w * flat, axis=-1) / pair.plus.objective
-    minus = (pair.minus.w @ u_best) / pair.minus.objective
-    per = (plus + minus).reshape(candidates.shape[:-1])
-    ok = (pair.plus.converged & pair.minus.converged).reshape(candidates.shape[:-1])
+    n = flat.shape[0]
+    chunk = min(chunk, n)
+    n_chunks = -(-n // chunk)
+    padded = jnp.pad(flat, ((0, n_chunks * chunk - n), (0, 0)))
+
+    def bracket(u):
+        pair = ranksvm.solve_pair(rows, ranking.mask, ranking.alpha, u - u_best, C,
+                                  config=config)
+        value = (pair.plus.w @ u) / pair.plus.objective \
+            + (pair.minus.w @ u_best) / pair.minus.objective
+        return value, pair.plus.converged & pair.minus.converged
+
+    per, ok = jax.lax.map(jax.vmap(bracket), padded.reshape(n_chunks, chunk, dim))
+    per = per.reshape(-1)[:n].reshape(candidates.shape[:-1])
+    ok = ok.reshape(-1)[:n].reshape(candidates.shape[:-1])
     return AEUSValue(value=jnp.mean(per, axis=-1), per_trajectory=per,
                      converged=jnp.all(ok, axis=-1))
 
