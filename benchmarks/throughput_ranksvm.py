@@ -57,10 +57,12 @@ def parse_args(argv=None):
     p.add_argument("--tol", type=float, default=None, help="relative gap tolerance (default: ranksvm.DEFAULT_TOL)")
     p.add_argument("--batch-size", type=int, default=32, help="problems per vmapped chunk")
     p.add_argument("--repeats", type=int, default=3, help="timed runs (best is reported)")
-    p.add_argument("--cvxpy-problems", type=int, default=300, help="problems cvxpy is timed on (throughput per problem is extrapolated)")
+    p.add_argument("--cvxpy-problems", type=int, default=300,
+                   help="problems cvxpy is timed on (its throughput per problem is extrapolated)")
     p.add_argument("--pairs", type=int, default=10_000, help="AEUS candidates (each: two augmented problems)")
     p.add_argument("--cvxpy-pairs", type=int, default=50, help="pairs checked against cvxpy")
-    p.add_argument("--jaxopt-problems", type=int, default=2000, help="problems jaxopt BoxCDQP is timed on (it is ~20x slower)")
+    p.add_argument("--jaxopt-problems", type=int, default=2000,
+                   help="problems jaxopt BoxCDQP is timed on (it is ~20x slower)")
     p.add_argument("--skip-jaxopt", action="store_true")
     p.add_argument("--devices", type=int, default=2, help="host devices for the sharded run (0 to skip)")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
@@ -377,7 +379,8 @@ def main():
     for name, r in cvx.items():
         r["err"] = rel_errors(r["objective"], ref) if name != "Clarabel" else (0.0, 0.0)
         print(f"cvxpy {name}: {r['seconds_per_problem'] * 1e3:.2f} ms/problem on {n_cvx} problems "
-              f"(first call incl. canonicalisation {r['first_call_s']:.2f} s), max rel err vs Clarabel {r['err'][0]:.1e}")
+              f"(first call incl. canonicalisation {r['first_call_s']:.2f} s), "
+              f"max rel err vs Clarabel {r['err'][0]:.1e}")
     eligible = {k: v for k, v in cvx.items() if v["err"][0] <= 1e-4}
     base_name = min(eligible, key=lambda k: eligible[k]["seconds_per_problem"])
     base_rate = 1.0 / cvx[base_name]["seconds_per_problem"]
@@ -474,7 +477,8 @@ def main():
           f"errors relative to cvxpy + Clarabel; best of {args.repeats} runs; jax {jax.__version__}, "
           f"{os.cpu_count()} CPU cores.")
     print()
-    print("| solver | problems/s | µs/problem | × cvxpy | rel. error max / median | FISTA steps: mean / mean chunk max |")
+    print("| solver | problems/s | µs/problem | × cvxpy | rel. error max / median "
+          "| FISTA steps: mean / mean chunk max |")
     print("|---|---:|---:|---:|---|---|")
     for name, r in cvx.items():
         rate = 1.0 / r["seconds_per_problem"]

@@ -211,7 +211,8 @@ def test_gap_vanishes_at_the_reference_optimum():
     rows = behaviour_rows(rng, 30, 60)
     alpha_ref = reference_dual(rows)
     f_ref, _ = reference(rows)
-    sol = ranksvm.solve(jnp.asarray(rows, jnp.float32), jnp.ones(30, bool), alpha0=jnp.asarray(alpha_ref, jnp.float32))
+    start = jnp.asarray(alpha_ref, jnp.float32)
+    sol = ranksvm.solve(jnp.asarray(rows, jnp.float32), jnp.ones(30, bool), alpha0=start)
     assert int(sol.iterations) == 0 and bool(sol.converged)
     assert float(sol.gap) <= 1e-5 * f_ref
     assert rel_err(sol.objective, f_ref) <= 1e-5
