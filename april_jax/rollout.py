@@ -121,35 +121,32 @@ def _chunk_length(horizon: int, early_exit_chunk: int | None) -> int:
     return horizon if early_exit_chunk <= 0 else early_exit_chunk
 
 
-def _chunked_scan(body, state, is_done, horizon, chunk, batch, sm_dim):
+def _chunked_scan(body, carry, is_done, horizon, chunk, batch, sm_dim):
     """``scan(body)`` over the horizon in chunks, stopping once all are done.
 
     Equal to the plain scan: a step taken after its trajectory ended changes
-    nothing (absorbing states) and is written as invalid, so skipping the
-    chunks after every trajectory has ended only skips zeros and ``False``.
+    nothing (absorbing states) and its outputs are masked as invalid, so
+    skipping the chunks after every trajectory has ended skips nothing real.
+    Padding steps past the horizon never run into a live trajectory: the
+    horizon ends every trajectory.
     """
     n_chunks = -(-horizon // chunk)
-    sm0 = jnp.zeros((n_chunks * chunk, batch, sm_dim), jnp.float32)
-    valid0 = jnp.zeros((n_chunks * chunk, batch), bool)
+    sm0 = tuple(jnp.zeros((n_chunks * chunk, batch), jnp.float32) for _ in range(sm_dim))
 
-    def cond(carry):
-        c, state, _, _ = carry
+    def cond(loop):
+        c, (state, _), _ = loop
         return (c < n_chunks) & ~jnp.all(is_done(state))
 
-    def run_chunk(carry):
-        c, state, sm, valid = carry
+    def run_chunk(loop):
+        c, carry, sm = loop
         ts = c * chunk + jnp.arange(chunk, dtype=jnp.int32)
-        state, (sm_c, valid_c) = jax.lax.scan(body, state, ts)
-        sm_c = jnp.where(valid_c[..., None], sm_c, 0.0)
-        # Padding steps past the horizon never happen: the horizon ends every
-        # trajectory, so they are invalid and leave the state unchanged.
-        sm = jax.lax.dynamic_update_slice(sm, sm_c.astype(jnp.float32), (c * chunk, 0, 0))
-        valid = jax.lax.dynamic_update_slice(valid, valid_c, (c * chunk, 0))
-        return c + 1, state, sm, valid
+        carry, sm_c = jax.lax.scan(body, carry, ts)
+        sm = tuple(jax.lax.dynamic_update_slice(a, b.astype(jnp.float32), (c * chunk, 0))
+                   for a, b in zip(sm, sm_c))
+        return c + 1, carry, sm
 
-    _, state, sm, valid = jax.lax.while_loop(
-        cond, run_chunk, (jnp.int32(0), state, sm0, valid0))
-    return state, sm[:horizon], valid[:horizon]
+    _, carry, sm = jax.lax.while_loop(cond, run_chunk, (jnp.int32(0), carry, sm0))
+    return carry, tuple(a[:horizon] for a in sm)
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 5, 6, 7))
@@ -179,24 +176,31 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
     observation = jax.vmap(lambda s: env.observation(s, params))
     is_done = jax.vmap(lambda s: env.is_done(s, params))
 
-    def body(state, t):
-        # Only the state is carried; obs and done are derived from it, which
-        # keeps the loop body to a few fused kernels.
+    sm_dim = env.sensorimotor_dim
+
+    def body(carry, t):
+        # Only the state and the live-step count are carried; obs and done are
+        # derived from the state, and each sensorimotor coordinate is its own
+        # (B,) output: that keeps the loop body to a few fused kernels.
+        state, length = carry
         obs = observation(state)
         action = env.action_from_output(policy.apply_batch(weights, policy_input(obs)))
         sm = sensorimotor(obs, action)
+        live = ~is_done(state)
         nxt = step(fold_in(keys, t), state, action)
-        return nxt.state, (sm, ~is_done(state))
+        return (nxt.state, length + live), tuple(sm[:, j] for j in range(sm_dim))
 
-    first = reset(keys).state
+    carry = (reset(keys).state, jnp.zeros(batch, jnp.int32))
     chunk = _chunk_length(horizon, early_exit_chunk)
     if chunk >= horizon:
-        final, (sm, valid) = jax.lax.scan(
-            body, first, jnp.arange(horizon, dtype=jnp.int32))
-        sm = jnp.where(valid[..., None], sm, 0.0)  # outside the loop: cheaper
+        (final, length), sm = jax.lax.scan(
+            body, carry, jnp.arange(horizon, dtype=jnp.int32))
     else:
-        final, sm, valid = _chunked_scan(body, first, is_done, horizon, chunk,
-                                         batch, env.sensorimotor_dim)
+        (final, length), sm = _chunked_scan(body, carry, is_done, horizon, chunk,
+                                            batch, sm_dim)
+    # Done is absorbing, so the valid steps are a prefix of each trajectory.
+    valid = jnp.arange(horizon)[:, None] < length[None, :]  # (T, B)
+    sm = jnp.where(valid[..., None], jnp.stack(sm, axis=-1), 0.0)
     outcome = jax.vmap(lambda f: env.outcome(f, params))(final)
 
     def unflat(x, time_major=False):
@@ -205,11 +209,10 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
             x = jnp.moveaxis(x, 0, 1)
         return x.reshape(num_policies, k, *x.shape[1:])
 
-    valid = unflat(valid, True)
     return Trajectory(
         sensorimotor=unflat(sm, True).astype(jnp.float32),
-        valid=valid,
-        length=jnp.sum(valid, axis=-1, dtype=jnp.int32),
+        valid=unflat(valid, True),
+        length=unflat(length),
         outcome=jax.tree.map(unflat, outcome),
         final_state=jax.tree.map(unflat, final),
     )
