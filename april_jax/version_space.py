@@ -24,12 +24,14 @@ and eEUS estimates it with N = 10,000 samples of ``w`` (:func:`eeus`).
 
 Sampling ``V`` (:func:`hit_and_run`). Rejection from the ball dies as
 constraints accumulate (``V`` shrinks geometrically: an answer that splits it
-evenly halves it), so chains of hit-and-run are used: from the current ``x`` pick a direction ``e``, intersect
-the line ``x + s e`` with ``V`` and move to a uniform point of that chord. With
-``‖e‖ = 1``, ``b = ⟨x, e⟩``, ``g_i = ⟨d_i, e⟩`` and ``a_i = ⟨d_i, x⟩``:
+evenly halves it), so chains of hit-and-run are used: from the current ``x``
+pick a direction ``e``, intersect the line ``x + s e`` with ``V`` and move to a
+uniform point of that chord. With ``‖e‖ = 1``, ``b = ⟨x, e⟩``,
+``g_i = ⟨d_i, e⟩`` and ``a_i = ⟨d_i, x⟩``:
 
-    ball:       s² + 2 b s + ‖x‖² − 1 ≤ 0   ⇔  s ∈ [−b − √(b² − ‖x‖² + 1), −b + √(…)]
-    halfspace:  a_i + s g_i ≥ 0             ⇔  s ≥ −a_i/g_i if g_i > 0,  s ≤ −a_i/g_i if g_i < 0
+    ball:       s² + 2bs + ‖x‖² − 1 ≤ 0  ⇔  s ∈ [−b − √(b² − ‖x‖² + 1), −b + √(…)]
+    halfspace:  a_i + s g_i ≥ 0          ⇔  s ≥ −a_i/g_i if g_i > 0,
+                                             s ≤ −a_i/g_i if g_i < 0
 
 (``g_i = 0``: no bound), so the chord is ``[lo, hi]`` with ``lo`` the largest lower
 and ``hi`` the smallest upper bound, and ``s = lo + U (hi − lo)``. The uniform
@@ -68,8 +70,9 @@ the segment enters ``V``:
     λ* = max( max_{i: a_i < 0} −a_i / (⟨c, d_i⟩ − a_i),  (‖x‖ − 1)₊ / (‖x‖ − ½) ),
     start = (1 − λ) x + λ c,   λ = (1 + λ*)/2 ∈ [½, 1),
 
-which is strictly inside ``V`` (every constraint is affine along the segment,
-positive at ``c`` and non-negative from ``λ*`` on, so positive beyond it). The
+which is strictly inside ``V``: each halfspace constraint is affine along the
+segment, positive at ``c`` and non-negative from ``λ*`` on, so positive beyond
+it, and ``‖start‖ ≤ (1 − λ)‖x‖ + λ/2 < 1``. The
 starts stay as diverse as the previous samples, but they are not yet
 ``Uniform(V)``: only the steps of that call spread them (``used_fallback``
 says when). When no strictly feasible
@@ -297,7 +300,9 @@ def _check_directions(directions: Any, where: str) -> None:
 def _check_matrix(name: str, x: Any, where: str, cols: int | None = None) -> tuple[int, int]:
     shape = np.shape(x)
     if len(shape) != 2 or shape[0] < 1 or shape[1] < 1:
-        raise ValueError(f"{where}: {name} must be a (rows, d) matrix with rows, d >= 1, got shape {shape}")
+        raise ValueError(
+            f"{where}: {name} must be a (rows, d) matrix with rows, d >= 1, got shape {shape}"
+        )
     if cols is not None and shape[1] != cols:
         raise ValueError(f"{where}: {name} must have d={cols} columns, got shape {shape}")
     return shape
@@ -596,32 +601,35 @@ def _systematic(key: Array, num: int, size: Array) -> Array:
 def _restart(key, previous, rows, active, num_chains, fallback_iters) -> Restart:
     previous = jnp.asarray(previous, rows.dtype)
     num_prev = previous.shape[0]
-    k_pick, k_fallback = jax.random.split(key)
     a = previous @ rows.T  # (P, t_max)
     act = active[None, :]
     strict = (jnp.sum(previous * previous, axis=1) < 1.0) & jnp.all(jnp.where(act, a > 0, True), axis=1)
     num_feasible = jnp.sum(strict, dtype=jnp.int32)
+    used_fallback = num_feasible == 0
+    # Systematic picks among the strictly feasible samples, or, for the
+    # fallback, among all of them.
     (order,) = jnp.nonzero(strict, size=num_prev, fill_value=0)
-    picked = previous[order[_systematic(k_pick, num_chains, num_feasible)]]
+    order = jnp.where(used_fallback, jnp.arange(num_prev), order)
+    size = jnp.where(used_fallback, jnp.int32(num_prev), num_feasible)
+    index = order[_systematic(key, num_chains, size)]
+    x = previous[index]  # (C, d)
 
     def fallback():
-        # Contract previous samples toward c = ½ ŵ past their entry into V.
+        # Contract x toward c = ½ ŵ past the point where the segment enters V.
         mm = _max_margin(rows, active, fallback_iters)
         centre = FALLBACK_RADIUS * mm.point
-        x = previous[_systematic(k_fallback, num_chains, jnp.asarray(num_prev, jnp.int32))]
-        a_x = x @ rows.T  # (C, t_max)
-        m = (rows @ centre)[None, :]  # (1, t_max), > 0 on active rows when feasible
-        gap = m - a_x
+        a_x = a[index]  # (C, t_max)
+        gap = (rows @ centre)[None, :] - a_x  # ⟨c, d_i⟩ − a_i, > 0 when c is strictly feasible
         lam_half = jnp.where(act & (a_x < 0) & (gap > 0), -a_x / jnp.where(gap > 0, gap, 1.0), 0.0)
         norm_x = jnp.linalg.norm(x, axis=1)
         lam_ball = jnp.where(norm_x > 1.0, (norm_x - 1.0) / (norm_x - FALLBACK_RADIUS), 0.0)
         lam_star = jnp.maximum(jnp.max(lam_half, axis=1), lam_ball)
-        lam = ((1.0 + lam_star) / 2.0)[:, None]
-        return (1.0 - lam) * x + lam * centre[None, :], ~mm.feasible
+        return centre, mm.feasible, (1.0 + lam_star) / 2.0
 
-    used_fallback = num_feasible == 0
-    points, empty = _run_if(used_fallback, fallback, (picked, jnp.zeros((), bool)))
-    return Restart(points, num_feasible, used_fallback, empty)
+    nothing = (jnp.zeros(rows.shape[1], rows.dtype), jnp.ones((), bool), jnp.zeros(num_chains, rows.dtype))
+    centre, found, lam = _run_if(used_fallback, fallback, nothing)
+    points = x + lam[:, None] * (centre[None, :] - x)  # lam = 0 (x itself) unless used_fallback
+    return Restart(points, num_feasible, used_fallback, used_fallback & ~found)
 
 
 @functools.partial(jax.jit, static_argnames=("num_chains", "fallback_iters"))

@@ -326,6 +326,23 @@ def test_fallback_gives_strictly_feasible_diverse_starts():
     assert cosines.min() > 0.99  # inside the thin cone
 
 
+def test_fallback_in_a_batch_equals_the_fallback_alone():
+    """Under vmap the fallback runs only while some run needs it; a batch that
+    mixes a run needing it with one that does not gives the per-run results."""
+    d = 3
+    prev = np.asarray(vs.uniform_ball(jax.random.key(47), 500, d))
+    prev = prev[prev[:, 0] < 0]  # none satisfies w_1 > 0
+    diffs = np.array([[[1.0, 0.0, 0.0]], [[-1.0, 0.0, 0.0]]], np.float32)
+    mask = np.ones((2, 1), bool)
+    keys = jax.random.split(jax.random.key(48), 2)
+    batched = jax.vmap(lambda k, dd, m: vs.restart_points(k, prev, dd, m, 64))(keys, diffs, mask)
+    np.testing.assert_array_equal(batched.used_fallback, [True, False])
+    for r in range(2):
+        single = vs.restart_points(keys[r], prev, diffs[r], mask[r], 64)
+        np.testing.assert_allclose(batched.points[r], single.points, atol=1e-6)
+        assert (np.asarray(single.points) @ diffs[r].T > 0).all()
+
+
 def test_max_margin_direction_is_the_deepest_direction():
     d = 5
     w_star = np.ones(d) / math.sqrt(d)
