@@ -111,7 +111,13 @@ def run_method(method, dim, args, keys, progress):
     init = jax.jit(jax.vmap(lambda k, p: init_state(
         jax.random.fold_in(k, 1), p, args.iterations, sampler.num_samples, with_samples)))
     state = init(keys, pools)
-    step = jax.jit(jax.vmap(make_step(method, sampler)))
+    one = make_step(method, sampler)
+    if method == "eEUS":
+        # Runs in small groups: a (runs x samples x pool) batch falls out of
+        # cache; lax.map over groups of 4 was 2x faster than one vmap.
+        step = jax.jit(lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p), batch_size=4))
+    else:
+        step = jax.jit(jax.vmap(one))
     values = np.zeros((len(keys), args.iterations), np.float32)
     for it in range(args.iterations):
         state, value = step(state, w_star, pools)
