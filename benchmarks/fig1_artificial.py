@@ -224,7 +224,7 @@ def main(argv=None):
     except ImportError:
         wrote_png = False
 
-    marks = [m for m in (5, 10, 20, 50, 100) if m <= args.iterations]
+    marks = sorted({m for m in (5, 10, 20, 50, 100) if m <= args.iterations} | {args.iterations})
     print(f"\nFig. 1 reproduction: pool {args.pool}, {args.runs} runs, {args.iterations} comparisons, seed {args.seed}")
     print("mean ⟨u_best, w*⟩ / max over the pool (± standard error of the mean) after n comparisons\n")
     print("| d | method | " + " | ".join(f"n={m}" for m in marks) + " | time (s) |")
