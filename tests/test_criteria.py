@@ -63,3 +63,38 @@ def test_utility_is_the_archive_solution():
     cands = jax.random.dirichlet(jax.random.key(4), jnp.ones(5), (7, 2))
     np.testing.assert_allclose(criteria.utility(r, cands), (cands @ sol.w).mean(-1),
                                rtol=1e-3, atol=1e-5)
+
+
+def test_aeus_active_ranking_beats_random_choice():
+    """A tiny Fig. 1: choosing queries by AEUS finds better points than at random."""
+    dim, pool_size, runs, comparisons = 6, 200, 16, 8
+
+    def problem(key):
+        k_w, k_s, k_0 = jax.random.split(key, 3)
+        w = jax.random.normal(k_w, (dim,))
+        s = jax.random.laplace(k_s, (pool_size, dim))
+        return w / jnp.linalg.norm(w), s / jnp.sum(jnp.abs(s), 1, keepdims=True), \
+            jax.random.randint(k_0, (), 0, pool_size)
+
+    def study(key, use_aeus):
+        w, pool, first = problem(key)
+        r = A.add(A.init_ranking(comparisons + 1, dim), pool[first], jnp.bool_(False))
+        queried = jnp.zeros(pool_size, bool).at[first].set(True)
+        best = first
+        for i in range(comparisons):
+            if use_aeus:
+                score = criteria.aeus(r, pool[:, None, :]).value
+            else:
+                score = jax.random.uniform(jax.random.fold_in(key, i), (pool_size,))
+            idx = jnp.argmax(jnp.where(queried, -jnp.inf, score))
+            wins = pool[idx] @ w > pool[best] @ w
+            r = A.add(r, pool[idx], wins)
+            best = jnp.where(wins, idx, best)
+            queried = queried.at[idx].set(True)
+        return (pool[best] @ w) / jnp.max(pool @ w)
+
+    keys = jax.random.split(jax.random.key(0), runs)
+    active = jax.jit(jax.vmap(lambda k: study(k, True)))(keys)
+    passive = jax.jit(jax.vmap(lambda k: study(k, False)))(keys)
+    assert float(active.mean()) > float(passive.mean()) + 0.1
+    assert float(active.mean()) > 0.8
