@@ -230,9 +230,10 @@ def test_float32_floor_is_reported_not_hidden():
     assert int(sol.iterations) < ranksvm.SolverConfig().max_iter
     assert (not bool(sol.converged)) or rel_err(sol.objective, f_ref) <= REL_ERR
     assert float(sol.objective) >= f_ref * (1 - 1e-5)  # still a valid upper bound
-    if not hasattr(jax, "enable_x64"):
-        pytest.skip("jax.enable_x64 context manager not available")
-    with jax.enable_x64(True):
+    enable_x64 = getattr(jax, "enable_x64", None)
+    if enable_x64 is None:  # older jax
+        from jax.experimental import enable_x64
+    with enable_x64(True):
         sol64 = ranksvm.solve(jnp.asarray(rows, jnp.float64), jnp.ones(40, bool))
         assert sol64.objective.dtype == jnp.float64
         assert bool(sol64.converged)
