@@ -25,8 +25,6 @@ counts it.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
-
 import jax
 import jax.numpy as jnp
 
@@ -165,8 +163,6 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
         best=best.astype(jnp.int32),
         n_duplicates=ranking.n_duplicates + (room & duplicate).astype(jnp.int32),
     )
-    if ranking.capacity < 2:
-        return new
     # Re-solve warm from the previous solution (the new row starts at 0);
     # without a new constraint the problem is unchanged and so is the solution.
     sol = ranksvm.solve(new.rows(), new.mask, C, new.alpha, config=config)
@@ -233,4 +229,4 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
     )
 
 
-__all__: list[Any] = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking"]
+__all__ = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking"]

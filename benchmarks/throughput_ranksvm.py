@@ -362,8 +362,6 @@ def main():
         return worker(args)
     import jax
 
-    from april_jax import ranksvm
-
     print(f"# RankSVM throughput: {args.problems} problems, t = {args.t}, D = {args.dim}, C = {args.C}, "
           f"seed {args.seed}")
     print(f"# jax {jax.__version__}, devices {jax.devices()}, {os.cpu_count()} CPU cores, "

@@ -98,13 +98,12 @@ def _mc_reference(actions, p=envs.MountainCarParams()):
 def test_mountain_car_matches_equations_with_wall_and_goal():
     env, params = envs.make("mountain_car")
     # Push left into the wall, then pump energy: accelerate with the velocity.
-    actions, x, v = [], -0.5, 0.0
-    ref_state = None
+    actions, v = [], 0.0
     for t in range(400):
         a = -1.0 if t < 40 else (1.0 if v >= 0 else -1.0)
         actions.append(a)
         ref_state = _mc_reference(actions)[-1]
-        x, v = float(ref_state[0]), float(ref_state[1])
+        v = float(ref_state[1])
         if ref_state[2]:
             break
     ref = _mc_reference(actions + [1.0, -1.0, 0.0])
