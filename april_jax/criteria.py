@@ -44,7 +44,7 @@ class AEUSValue(NamedTuple):
 
 def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
          config: ranksvm.SolverConfig = ranksvm.SolverConfig(),
-         chunk: int = 44) -> AEUSValue:
+         chunk: int = 44, method: str = "chunked") -> AEUSValue:
     """AEUS (Eq. (ct)) of candidates against a ranking with at least one vector.
 
     Args:
@@ -58,6 +58,13 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
         chunks run one after the other: small chunks waste fewer steps and
         keep their Gram matrices in cache (44, four candidates of K = 11, was
         2.6x faster than one batch of 2816 in benchmarks/throughput_aeus.py).
+      method: ``"chunked"`` (static chunks, above) or ``"queue"``: the work
+        queue of :func:`ranksvm.solve_pairs`, which refills a slot as soon as
+        its problem converges. The queue wins when many problems are trivial
+        (a new constraint the archive's ``w`` already meets with margin ≥ 1
+        converges at once): 7x faster on the Fig. 1 pool at 20 constraints;
+        the chunks win on few candidates of many trajectories
+        (benchmarks/throughput_aeus.py). Same values up to the tolerance.
     Returns:
       :class:`AEUSValue`; ``value`` has the candidates' leading shape.
 
@@ -66,10 +73,22 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
     """
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ValueError(f"aeus: chunk must be an integer >= 1, got {chunk!r}")
+    if method not in ("chunked", "queue"):
+        raise ValueError(f"aeus: method must be 'chunked' or 'queue', got {method!r}")
     dim = candidates.shape[-1]
     rows = ranking.rows(dim)
     u_best = ranking.best_vector(dim)
     flat = candidates.reshape(-1, dim)
+    if method == "queue":
+        pair = ranksvm.solve_pairs(rows, ranking.mask, ranking.alpha,
+                                   flat - u_best[None, :], C, config=config)
+        per = jnp.sum(pair.plus.w * flat, axis=-1) / pair.plus.objective \
+            + (pair.minus.w @ u_best) / pair.minus.objective
+        ok = pair.plus.converged & pair.minus.converged
+        per = per.reshape(candidates.shape[:-1])
+        ok = ok.reshape(candidates.shape[:-1])
+        return AEUSValue(value=jnp.mean(per, axis=-1), per_trajectory=per,
+                         converged=jnp.all(ok, axis=-1))
     n = flat.shape[0]
     chunk = min(chunk, n)
     n_chunks = -(-n // chunk)

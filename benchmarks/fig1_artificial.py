@@ -82,7 +82,7 @@ def make_step(method, sampler):
         u_best = pool[state.best]
         samples = state.samples
         if method == "AEUS":
-            scores = criteria.aeus(state.ranking, pool[:, None, :]).value
+            scores = criteria.aeus(state.ranking, pool[:, None, :], method="queue").value
             idx = jnp.argmax(jnp.where(state.queried, -jnp.inf, scores)).astype(jnp.int32)
         elif method == "eEUS":
             vs = V.sample_version_space(k_vs, state.ranking.rows(), state.ranking.mask,
@@ -116,6 +116,10 @@ def run_method(method, dim, args, keys, progress):
         # Runs in small groups: a (runs x samples x pool) batch falls out of
         # cache; lax.map over groups of 4 was 2x faster than one vmap.
         step = jax.jit(lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p), batch_size=4))
+    elif method == "AEUS":
+        # One run at a time, each through the solver's work queue: 7x faster
+        # than vmapped chunks over runs (most pair problems converge at once).
+        step = jax.jit(lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p)))
     else:
         step = jax.jit(jax.vmap(one))
     values = np.zeros((len(keys), args.iterations), np.float32)

@@ -98,3 +98,14 @@ def test_aeus_active_ranking_beats_random_choice():
     passive = jax.jit(jax.vmap(lambda k: study(k, False)))(keys)
     assert float(active.mean()) > float(passive.mean()) + 0.1
     assert float(active.mean()) > 0.8
+
+
+def test_queue_method_equals_chunked():
+    r = _ranking(jax.random.key(5), 7, 8)
+    cands = jax.random.dirichlet(jax.random.key(6), jnp.ones(8), (9, 3))
+    a = criteria.aeus(r, cands)
+    b = criteria.aeus(r, cands, method="queue")
+    np.testing.assert_allclose(a.value, b.value, rtol=2e-3)
+    assert bool(jnp.all(b.converged))
+    with pytest.raises(ValueError, match="method must be 'chunked' or 'queue'"):
+        criteria.aeus(r, cands, method="fast")
