@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from april_jax import ranksvm
 from april_jax.behaviour import Behaviour, Clusters, commit, init_clusters
-from envs.base import check_positive_int
+from april_jax._checks import check_positive_int
 
 
 def _pytree_dataclass(cls):

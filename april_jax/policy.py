@@ -19,7 +19,7 @@ from typing import NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 
-from envs.base import check_positive_int
+from april_jax._checks import check_positive_int
 
 
 class MLPWeights(NamedTuple):

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from april_jax.policy import MLPPolicy
-from envs.base import Environment, check_positive_int
+from april_jax._checks import check_positive_int
 
 
 class Trajectory(NamedTuple):
@@ -45,9 +45,18 @@ class Trajectory(NamedTuple):
     final_state: Any
 
 
+_CONTRACT = ("reset", "step", "horizon", "observation", "is_done", "policy_input",
+             "action_from_output", "sensorimotor", "outcome", "check_params")
+
+
 def _check(env, policy, thetas, key, params, num_trajectories):
-    if not isinstance(env, Environment):
-        raise TypeError(f"rollout: env must be an envs.Environment, got {type(env).__name__}")
+    # The algorithm meets environments through the contract of envs/base.py
+    # (duck-typed: a user's own environment need not subclass anything).
+    missing = [m for m in _CONTRACT if not callable(getattr(env, m, None))]
+    if missing:
+        raise TypeError(
+            f"rollout: env {type(env).__name__} does not follow the environment contract "
+            f"(envs/base.py); missing: {', '.join(missing)}")
     if not isinstance(policy, MLPPolicy):
         raise TypeError(f"rollout: policy must be an MLPPolicy, got {type(policy).__name__}")
     if policy.num_inputs != env.obs_dim or policy.num_outputs != env.action_dim:
@@ -74,7 +83,7 @@ def _check(env, policy, thetas, key, params, num_trajectories):
 
 
 def rollout(
-    env: Environment,
+    env: Any,
     policy: MLPPolicy,
     thetas: jax.Array,
     key: jax.Array,

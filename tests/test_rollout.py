@@ -171,3 +171,12 @@ def test_early_exit_equals_plain_scan(chunk):
     assert bool(jnp.all(plain.outcome.reached)) is False
     # invalid steps hold exactly zero
     assert float(jnp.abs(jnp.where(plain.valid[..., None], 0.0, plain.sensorimotor)).max()) == 0.0
+
+
+def test_env_without_the_contract_is_rejected():
+    class NotAnEnv:
+        def reset(self, key, params):
+            return None
+
+    with pytest.raises(TypeError, match="missing: step, horizon"):
+        rollout(NotAnEnv(), MLPPolicy(2, 3), jnp.zeros((1, 13)), jax.random.key(0), None)
