@@ -127,8 +127,9 @@ def run_method(method, dim, args, keys, progress):
         state, value = step(state, w_star, pools)
         values[:, it] = np.asarray(value)
         progress(1)
-    best_possible = np.asarray(jnp.max(pools @ w_star[:, :, None], axis=(1, 2)))
-    return values, best_possible
+    scores = pools @ w_star[:, :, None]  # (runs, M, 1)
+    span = (np.asarray(jnp.min(scores, axis=(1, 2))), np.asarray(jnp.max(scores, axis=(1, 2))))
+    return values, span
 
 
 def _progress(total):
@@ -230,13 +231,13 @@ def main(argv=None):
 
     marks = sorted({m for m in (5, 10, 20, 50, 100) if m <= args.iterations} | {args.iterations})
     print(f"\nFig. 1 reproduction: pool {args.pool}, {args.runs} runs, {args.iterations} comparisons, seed {args.seed}")
-    print("mean ⟨u_best, w*⟩ / max over the pool (± standard error of the mean) after n comparisons\n")
+    print("mean of (⟨u_best, w*⟩ − pool min) / (pool max − pool min), ± standard error, after n comparisons\n")
     print("| d | method | " + " | ".join(f"n={m}" for m in marks) + " | time (s) |")
     print("|---|---|" + "---:|" * len(marks) + "---:|")
     for dim in args.dims:
         for method in args.methods:
-            v, best = results[(method, dim)]
-            r = v / best[:, None]
+            v, (lo, hi) = results[(method, dim)]
+            r = (v - lo[:, None]) / (hi - lo)[:, None]
             cells = [f"{r[:, m - 1].mean():.3f} ± {r[:, m - 1].std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0:.3f}"
                      for m in marks]
             print(f"| {dim} | {method} | " + " | ".join(cells) + f" | {timing[(method, dim)]:.1f} |")
