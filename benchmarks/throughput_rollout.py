@@ -53,6 +53,17 @@ def _timeit(fn, args, repeats):
     return compile_s, best
 
 
+def _shard(thetas, devices):
+    """Split the policy axis over ``devices`` host devices (no-op for 1)."""
+    import jax
+
+    if devices <= 1:
+        return thetas
+    mesh = jax.make_mesh((devices,), ("batch",), axis_types=(jax.sharding.AxisType.Auto,))
+    return jax.device_put(
+        thetas, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
+
+
 def _ours(P, T, repeats, devices=1):
     import dataclasses
 
@@ -66,10 +77,7 @@ def _ours(P, T, repeats, devices=1):
     params = dataclasses.replace(params, max_steps=T)
     pol = MLPPolicy.for_env(env)
     thetas = pol.init(jax.random.key(0), (P,))
-    if devices > 1:
-        mesh = jax.make_mesh((devices,), ("batch",), axis_types=(jax.sharding.AxisType.Auto,))
-        thetas = jax.device_put(
-            thetas, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
+    thetas = _shard(thetas, devices)
 
     def run(th):
         traj = rollout_jit(env, pol, th, jax.random.key(1), params)
@@ -88,10 +96,7 @@ def _cancer(P, K, repeats, devices=1):
     env, params = envs.make("cancer")
     pol = MLPPolicy.for_env(env)
     thetas = pol.init(jax.random.key(0), (P,))
-    if devices > 1:
-        mesh = jax.make_mesh((devices,), ("batch",), axis_types=(jax.sharding.AxisType.Auto,))
-        thetas = jax.device_put(
-            thetas, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
+    thetas = _shard(thetas, devices)
 
     def run(th):
         traj = rollout_jit(env, pol, th, jax.random.key(1), params, K)
