@@ -125,7 +125,7 @@ class MLPPolicy:
           (B, O) outputs. Computed as broadcasts and sums with the batch on
           the minor axis, so every operation vectorises over B rather than
           over the 9 hidden units; on a CPU this is several times faster than
-          batched matmuls or a (P, K, H) layout (benchmarks/throughput_rollout.py).
+          batched matmuls or a (P, K, H) layout (measured while building the rollout).
         """
         if not isinstance(x, (tuple, list)):
             x = [x[:, i] for i in range(self.num_inputs)]
