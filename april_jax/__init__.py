@@ -28,7 +28,7 @@ Environments live in the sibling package ``envs`` (``envs.make(name)``).
 
 from april_jax import archive, behaviour, cmaes, criteria, es, evaluate, irl, loop, ranksvm, reference
 from april_jax.driver import Results, drive, run
-from april_jax.loop import APRILConfig, APRILMethod, EmulatedExpert, NoisyExpert
+from april_jax.loop import APRILConfig, APRILMethod, BoltzmannExpert, EmulatedExpert, NoisyExpert
 from april_jax.policy import BatchWeights, MLPPolicy, MLPWeights
 from april_jax.rollout import Trajectory, rollout, rollout_jit
 
@@ -37,6 +37,7 @@ __version__ = "0.1.0"
 __all__ = [
     "APRILConfig",
     "APRILMethod",
+    "BoltzmannExpert",
     "EmulatedExpert",
     "NoisyExpert",
     "Results",

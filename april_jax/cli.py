@@ -13,6 +13,16 @@ Fig. 3 studies (``--quick``: 11 runs, noise 0 and 0.1) and writes their CSVs
 and figures. Compiled programs are cached in ``~/.cache/april_jax/xla``
 (``APRIL_JAX_CACHE`` overrides; ``APRIL_JAX_CACHE=off`` disables).
 
+``interactive`` runs one APRIL run with a person as the expert (or an
+emulated, possibly fallible one: ``--expert emulated|flip=P|boltzmann=BETA``),
+appending every answer to the JSON Lines ``--log`` and resuming from it;
+``replay`` rebuilds the archive and the learned utility from a log (see
+:mod:`april_jax.interactive`).
+
+    april interactive --env {mountain_car,cancer} --log FILE [--iterations N]
+                      [--seed S] [--budget B] [--expert person] [--no-figure]
+    april replay FILE [--json OUT]
+
 ``demo`` rolls out a batch of random policies (theta ~ N(0, I), the paper's
 networks), prints a summary (what the emulated expert sees: the metric and the
 success rate, the best policy, the throughput) and, when matplotlib is
@@ -22,6 +32,7 @@ installed (the ``[plot]`` extra), writes ``DIR/demo_<env>.png``.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -125,6 +136,18 @@ def _compile_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
+def _nonneg_int(name):
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {text!r}")
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {value}")
+        return value
+    return parse
+
+
 def _nonneg_float(name):
     def parse(text):
         try:
@@ -188,6 +211,129 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _expert_spec(text):
+    """``person``, ``emulated``, ``flip=P`` (P in [0, 1]) or ``boltzmann=B`` (B > 0)."""
+    name, _, value = text.partition("=")
+    if name in ("person", "emulated") and not value:
+        return name, None
+    if name in ("flip", "boltzmann") and value:
+        try:
+            x = float(value)
+        except ValueError:
+            x = float("nan")
+        if name == "flip" and 0.0 <= x <= 1.0:
+            return name, x
+        if name == "boltzmann" and 0.0 < x < float("inf"):
+            return name, x
+        allowed = "a number in [0, 1]" if name == "flip" else "a finite number > 0"
+        raise argparse.ArgumentTypeError(f"--expert {name}=P: P must be {allowed}, got {value!r}")
+    raise argparse.ArgumentTypeError(
+        f"--expert must be person, emulated, flip=P or boltzmann=BETA, got {text!r}")
+
+
+def _answers(n: int) -> str:
+    return f"{n} answer" + ("" if n == 1 else "s")
+
+
+def _interactive(args) -> int:
+    """``april interactive``: exit 0 on completion, quit, end of input and Ctrl-C."""
+    log = args.log
+    answered = [0]
+    try:
+        import envs
+        from april_jax import interactive as ia
+        from april_jax.es import ESConfig
+        from april_jax.loop import APRILConfig, BoltzmannExpert, EmulatedExpert, NoisyExpert
+
+        header = None
+        if os.path.exists(log):
+            try:
+                header = ia.read_log(log).header
+            except ia.LogError as err:
+                print(f"april interactive: {err}", file=sys.stderr)
+                return 2
+        seed = args.seed if args.seed is not None else (header or {}).get("seed", 0)
+        budget = args.budget if args.budget is not None else (header or {}).get("budget", 200)
+        iterations = args.iterations if args.iterations is not None else (
+            (header or {}).get("capacity", 20))
+        env, params = envs.make(args.env)
+        try:
+            config = APRILConfig(es=ESConfig(budget=budget))
+        except ValueError as err:
+            print(f"april interactive: --budget: {err}", file=sys.stderr)
+            return 2
+        _compile_cache()
+        print(f"april interactive: {args.env}, seed {seed}, log {log}"
+              + (" (resuming)" if header else "") + "; compiling ...", flush=True)
+        try:
+            session = ia.Session(env, params, log, seed=seed, iterations=iterations,
+                                 config=config, notify=lambda m: print(m, flush=True))
+        except (ia.LogError, ValueError) as err:
+            print(f"april interactive: {err}", file=sys.stderr)
+            return 2
+        answered[0] = session.done
+        if session.mismatches:
+            print(f"warning: the rebuilt outcomes differ from the logged ones at iterations "
+                  f"{session.mismatches[:10]} (another version or machine?)")
+        kind, value = args.expert
+        if kind == "person":
+            png = None if args.no_figure else os.path.splitext(log)[0] + ".png"
+            expert = ia.TerminalExpert(png=png)
+        else:
+            jit_expert = {"emulated": lambda: EmulatedExpert(env),
+                          "flip": lambda: NoisyExpert(env, value),
+                          "boltzmann": lambda: BoltzmannExpert(env, value, params)}[kind]()
+            expert = ia.EmulatedAnswers(jit_expert, name=f"{kind}" + (
+                f"={value:g}" if value is not None else ""), echo=sys.stdout)
+        if session.done >= iterations:
+            print(f"the log already holds {session.done} answers (--iterations {iterations})")
+        else:
+            print(f"{_answers(session.done)} in the log; asking {iterations - session.done} more "
+                  f"(self-training takes a few seconds per query)", flush=True)
+        status = session.run(expert, iterations,
+                             on_query=lambda q: answered.__setitem__(0, q.iteration - 1))
+        answered[0] = session.done
+        if status == "quit":
+            print(f"quit: {_answers(session.done)} saved in {log}; run the same command to resume")
+            return 0
+        print(f"session complete: {session.done} answers in {log}")
+        print(ia.summarise(session).summary())
+        return 0
+    except EOFError:
+        print(f"end of input: {_answers(answered[0])} saved in {log}; run the same command to "
+              f"resume")
+        return 0
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {_answers(answered[0])} saved in {log}; run the same command to "
+              f"resume")
+        return 0
+
+
+def _replay(args) -> int:
+    try:
+        from april_jax import interactive as ia
+        try:
+            rep = ia.replay(args.log, notify=lambda m: print(m))
+        except (ia.LogError, ValueError) as err:
+            print(f"april replay: {err}", file=sys.stderr)
+            return 2
+        print(rep.summary())
+        if args.json:
+            summary = {"log": args.log, "env": rep.session.env.name, "seed": rep.session.seed,
+                       "answers": rep.session.done, "counts": rep.counts,
+                       "best_iteration": rep.session.best.iteration,
+                       "best_outcome": rep.session.best.outcome,
+                       "agreement": rep.agreement,
+                       "value": [None if np.isnan(v) else float(v) for v in rep.value],
+                       "utility": [float(u) for u in rep.utility],
+                       "iterations": [int(i) for i in rep.iterations]}
+            ia._write_atomic(args.json, json.dumps(summary, indent=1) + "\n")
+            print(f"wrote {args.json}")
+        return 0
+    except KeyboardInterrupt:
+        return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="april", description="APRIL in JAX")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -223,7 +369,33 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--resume", action="store_true")
     rep.add_argument("--no-progress", action="store_true")
 
+    import envs
+
+    inter = sub.add_parser("interactive", help="a person (or an emulated one) as the expert, "
+                                               "logged and resumable")
+    inter.add_argument("--env", required=True, choices=list(envs.registered()))
+    inter.add_argument("--log", required=True, help="JSON Lines log; resumed if it exists")
+    inter.add_argument("--iterations", type=_positive_int("--iterations"), default=None,
+                       help="answers the log should hold at the end (default 20, or the "
+                            "log's)")
+    inter.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
+                       help="the run's seed (default 0, or the log's)")
+    inter.add_argument("--budget", type=_positive_int("--budget"), default=None,
+                       help="self-training evaluations per query (default 200, or the log's)")
+    inter.add_argument("--expert", type=_expert_spec, default=("person", None),
+                       help="person (default), emulated, flip=P or boltzmann=BETA")
+    inter.add_argument("--no-figure", action="store_true",
+                       help="no PNG of each query next to the log")
+
+    rp = sub.add_parser("replay", help="rebuild the archive and utility of a session log")
+    rp.add_argument("log")
+    rp.add_argument("--json", default=None, help="also write the summary as JSON here")
+
     args = ap.parse_args(argv)
+    if args.command == "interactive":
+        return _interactive(args)
+    if args.command == "replay":
+        return _replay(args)
     if args.command == "demo":
         return _demo(args)
     if args.command == "run":

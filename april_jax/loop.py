@@ -60,6 +60,7 @@ __all__ = [
     "APRILState",
     "EmulatedExpert",
     "NoisyExpert",
+    "BoltzmannExpert",
     "Proposal",
     "CRITERIA",
 ]
@@ -119,6 +120,52 @@ class NoisyExpert:
     def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
         answer = jnp.asarray(self.env.prefers(new, best), bool)
         return answer ^ jax.random.bernoulli(key, self.flip)
+
+
+@dataclasses.dataclass(frozen=True)
+class BoltzmannExpert:
+    """A fallible expert that errs more on close calls (Boltzmann / Bradley–Terry).
+
+    It prefers the new demonstration with probability
+    ``sigmoid((s(new) − s(best)) / beta)``, where ``s`` is the env's
+    trajectory score in its own units, consistent with ``env.prefers``
+    (:func:`april_jax.reference.trajectory_score`: mountain car −steps, or
+    −1000 − 1000·(goal − highest position) short of the top; cancer −(M + W)
+    for a survivor, −100 − months short of the horizon for a death). So
+    ``beta`` is in steps on mountain car and in units of M + W on cancer; ties
+    are a coin flip.
+
+    Attributes:
+      env: the env.
+      beta: the temperature (> 0); small is nearly the emulated expert.
+      params: the env params the score reads (default ``env.default_params()``);
+        must be hashable (Python numbers), as the expert is a static argument.
+    """
+
+    env: Any
+    beta: float = 1.0
+    params: Any = None
+    jittable = True
+
+    def __post_init__(self):
+        _positive("beta", self.beta, "BoltzmannExpert")
+        if self.params is None:
+            object.__setattr__(self, "params", self.env.default_params())
+        try:
+            hash(self.params)
+        except TypeError as err:
+            raise ValueError("BoltzmannExpert: params must be hashable (Python numbers, "
+                             "not arrays)") from err
+        if not (hasattr(self.env, "score") or self.env.name in ("mountain_car", "cancer")):
+            raise ValueError(
+                f"BoltzmannExpert: env {self.env.name!r} has no trajectory score; give it a "
+                f"score(outcome, params) method (larger is better)")
+
+    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
+        from april_jax.reference import trajectory_score
+        d = trajectory_score(self.env, new, self.params) - trajectory_score(
+            self.env, best, self.params)
+        return jax.random.bernoulli(key, jax.nn.sigmoid(d / jnp.float32(self.beta)))
 
 
 # --------------------------------------------------------------------------
@@ -337,8 +384,13 @@ class APRILMethod:
         beh = self._behaviour(clusters, sm, valid, params, batched=False)
         return beh, _index0(traj.outcome), sm, valid
 
+    @staticmethod
+    def _init_keys(key):
+        """A run's key → (θ0, first demonstration, evaluation, run) keys."""
+        return tuple(jax.random.split(key, 4))
+
     def _init_one(self, key, params):
-        k_theta, k_demo, k_eval, k_run = jax.random.split(key, 4)
+        k_theta, k_demo, k_eval, k_run = self._init_keys(key)
         env = self.env
         arch = archive_lib.init_archive(self.queries + 1, self.policy.num_params,
                                         self.config.cluster_capacity, env.sensorimotor_dim,

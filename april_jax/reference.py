@@ -63,6 +63,7 @@ __all__ = [
     "reference_path",
     "reference_policy",
     "search_reference",
+    "trajectory_score",
 ]
 
 FORMAT_VERSION: int = 1
@@ -160,8 +161,14 @@ def _check_int(name: str, value: Any, minimum: int, where: str) -> None:
 # --------------------------------------------------------------------------
 
 
-def _trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:
-    """Per-trajectory score ``s`` (larger is better; module docstring)."""
+def trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:
+    """Per-trajectory score ``s`` (larger is better; module docstring).
+
+    In the env's own units (steps, M + W), consistent with ``env.prefers``. An
+    env of the user's may define ``score(outcome, params)`` itself.
+    """
+    if hasattr(env, "score"):
+        return jnp.asarray(env.score(outcome, params), jnp.float32)
     if env.name == "mountain_car":
         horizon = float(env.horizon(params))
         fail = -horizon - horizon * (params.goal_position - outcome.max_position)
@@ -170,7 +177,11 @@ def _trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:
         dead = -DEATH_PENALTY - (env.horizon(params) - outcome.months_lived).astype(jnp.float32)
         return jnp.where(outcome.alive, -outcome.final_sum, dead)
     raise ValueError(
-        f"reference: no reference fitness for env {env.name!r}; known: 'mountain_car', 'cancer'")
+        f"reference: no reference fitness for env {env.name!r}; known: 'mountain_car', "
+        f"'cancer' (or give the env a score(outcome, params) method)")
+
+
+_trajectory_score = trajectory_score  # the name before it was public
 
 
 def reference_fitness(env: Any, policy: MLPPolicy, thetas: jax.Array, key: jax.Array,

@@ -1,0 +1,347 @@
+"""A person as the expert: sessions, the log, resume, replay, fallible experts.
+
+In-process tests drive :class:`april_jax.interactive.Session` on the tiny
+Reach env with scripted answers; the end-to-end tests run ``april
+interactive`` / ``april replay`` as a user would, through piped stdin and
+through a pseudo-terminal, on mountain car with a small self-training budget.
+"""
+
+import io
+import json
+import os
+import select
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import april_jax
+import envs
+from april_jax import interactive as ia
+from april_jax.es import ESConfig
+from april_jax.loop import APRILConfig, BoltzmannExpert, EmulatedExpert, NoisyExpert
+from tiny_env import Reach
+
+ENV = Reach()
+PARAMS = ENV.default_params()
+CONFIG = APRILConfig(es=ESConfig(budget=62))
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _session(path, iterations=6, seed=3, **kw):
+    return ia.Session(ENV, PARAMS, str(path), seed=seed, iterations=iterations, config=CONFIG,
+                      notify=kw.pop("notify", lambda m: None), **kw)
+
+
+def _person(answers: str):
+    out = io.StringIO()
+    return ia.TerminalExpert(stdin=io.StringIO(answers), stdout=out, png=None), out
+
+
+def _leaves(state):
+    out = []
+    for x in jax.tree.leaves(state):
+        if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+            x = jax.random.key_data(x)
+        out.append(np.asarray(x))
+    return out
+
+
+def _assert_same_state(a, b):
+    for x, y in zip(_leaves(a), _leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def _records(path):
+    with open(path) as f:
+        return [json.loads(line) for line in f]
+
+
+# ----- the session and its log ----------------------------------------------
+
+def test_a_session_with_an_emulated_expert_is_the_batched_run(tmp_path):
+    # The same expert interface: the interactive pipeline with the emulated
+    # expert is run 0 of april_jax.run with the same seed, bit for bit.
+    s = _session(tmp_path / "log.jsonl", iterations=8)
+    assert s.run(ia.EmulatedAnswers(EmulatedExpert(ENV))) == "done"
+    res = april_jax.run(ENV, CONFIG, key=3, runs=1, iterations=8, progress=False)
+    np.testing.assert_array_equal(s.state.archive.theta, res.state.archive.theta)
+    np.testing.assert_array_equal(s.state.archive.ranking.alpha, res.state.archive.ranking.alpha)
+    np.testing.assert_array_equal([r["value"] for r in s.answers], res.value[0])
+    recs = _records(tmp_path / "log.jsonl")
+    assert recs[0]["type"] == "session" and recs[0]["seed"] == 3 and recs[0]["env"] == "reach"
+    assert [r["iteration"] for r in recs[1:]] == list(range(1, 9))
+    assert all(r["expert"] == "emulated" and r["answer"] in "yn" for r in recs[1:])
+    # Each logged answer is the emulated expert's verdict on the logged outcomes.
+    for r in recs[1:]:
+        better = r["outcome"]["distance"] < r["best_outcome"]["distance"]
+        assert (r["answer"] == "y") == better
+
+
+def test_terminal_expert_reasks_on_bad_keys_and_logs_every_answer(tmp_path):
+    expert, out = _person("y\nmaybe\n\nN\nskip\nyes\n")
+    s = _session(tmp_path / "log.jsonl", iterations=4)
+    assert s.run(expert) == "done"
+    text = out.getvalue()
+    assert text.count("'maybe' is not an answer") == 1 and text.count("'' is not an answer") == 1
+    assert text.count("--- query") == 4 and "query 4 of 4" in text
+    assert [r["answer"] for r in _records(tmp_path / "log.jsonl")[1:]] == ["y", "n", "s", "y"]
+    assert all(r["expert"] == "person" and r["seconds"] >= 0
+               for r in _records(tmp_path / "log.jsonl")[1:])
+
+
+def test_quit_and_resume_is_the_uninterrupted_session(tmp_path):
+    script = ["y", "n", "s", "y", "n", "n"]
+    whole = _session(tmp_path / "whole.jsonl", iterations=6)
+    shown = []
+    whole.run(_person("\n".join(script) + "\n")[0], on_query=lambda q: shown.append(q.new.candidate))
+
+    first = _session(tmp_path / "split.jsonl", iterations=6)
+    assert first.run(_person("y\nn\ns\nq\n")[0]) == "quit"
+    assert first.done == 3 and len(_records(tmp_path / "split.jsonl")) == 4
+    resumed = _session(tmp_path / "split.jsonl", iterations=6)
+    assert resumed.done == 3
+    _assert_same_state(resumed.state, first.state)  # same archive, bit for bit
+    seen = []
+    assert resumed.run(_person("y\nn\nn\n")[0], on_query=lambda q: seen.append(q.new.candidate)) \
+        == "done"
+    assert seen == shown[3:]  # the same next candidates
+    _assert_same_state(resumed.state, whole.state)
+    strip = lambda recs: [{k: v for k, v in r.items() if k not in ("time", "seconds", "created")}  # noqa: E731
+                          for r in recs]
+    assert strip(_records(tmp_path / "split.jsonl")) == strip(_records(tmp_path / "whole.jsonl"))
+
+
+def test_end_of_input_keeps_the_answers_given(tmp_path):
+    s = _session(tmp_path / "log.jsonl", iterations=5)
+    with pytest.raises(EOFError):
+        s.run(_person("n\ny\n")[0])
+    assert [r["answer"] for r in _records(tmp_path / "log.jsonl")[1:]] == ["n", "y"]
+    assert _session(tmp_path / "log.jsonl", iterations=5).done == 2
+
+
+def test_skip_learns_nothing_but_moves_to_a_new_candidate(tmp_path):
+    s = _session(tmp_path / "log.jsonl", iterations=4)
+    q1 = s.query()
+    before = s.state
+    s.answer(q1, "s")
+    after = s.state
+    for name in ("archive", "best_outcome", "queries", "eval_key"):
+        _assert_same_state(getattr(before, name), getattr(after, name))
+    assert not np.array_equal(jax.random.key_data(before.key), jax.random.key_data(after.key))
+    assert s.query().new.candidate != q1.new.candidate
+    rec = _records(tmp_path / "log.jsonl")[1]
+    assert rec["answer"] == "s" and rec["value"] is None
+
+
+def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
+    s = _session(tmp_path / "log.jsonl", iterations=8)
+    s.run(ia.EmulatedAnswers(EmulatedExpert(ENV)))
+    rep = ia.replay(str(tmp_path / "log.jsonl"), env=ENV, params=PARAMS, config=CONFIG)
+    _assert_same_state(rep.session.state, s.state)
+    assert rep.session.mismatches == []
+    assert rep.agreement == 1.0 and rep.counts["y"] + rep.counts["n"] == 8
+    # The learned utility ranks the best demonstration above every loser it beat.
+    ranking = jax.tree.map(lambda x: x[0], s.state.archive.ranking)
+    best = int(ranking.best)
+    assert rep.utility.shape == (int(ranking.count),)
+    assert np.all(rep.utility[best] >= rep.utility - 1e-6)
+    w = np.asarray(ranking.alpha @ ranking.rows())
+    np.testing.assert_allclose(rep.utility, np.asarray(ranking.u)[:int(ranking.count)] @ w)
+    assert "8 answers" in rep.summary() and "100%" in rep.summary()
+
+
+def test_replay_with_a_flipping_expert_disagrees_every_time(tmp_path):
+    s = _session(tmp_path / "log.jsonl", iterations=5)
+    s.run(ia.EmulatedAnswers(NoisyExpert(ENV, 1.0), name="flip=1"))
+    rep = ia.replay(str(tmp_path / "log.jsonl"), env=ENV, params=PARAMS, config=CONFIG)
+    assert rep.agreement == 0.0
+
+
+# ----- a damaged or foreign log --------------------------------------------
+
+def test_a_corrupted_last_line_is_moved_aside_and_earlier_answers_kept(tmp_path):
+    path = tmp_path / "log.jsonl"
+    s = _session(path, iterations=5)
+    s.run(_person("y\nn\nq\n")[0])
+    with open(path, "a") as f:
+        f.write('{"type": "answer", "iteration": 3, "ans')
+    messages = []
+    resumed = _session(path, iterations=5, notify=messages.append)
+    assert resumed.done == 2
+    _assert_same_state(resumed.state, s.state)
+    assert len(messages) == 1 and "line 4" in messages[0] and "2 answer(s)" in messages[0]
+    assert (tmp_path / "log.jsonl.bad").read_text().startswith('{"type": "answer", "iteration": 3')
+    assert len(_records(path)) == 3  # the log is whole again, and appendable
+    resumed.run(_person("n\n")[0], iterations=3)
+    assert [r["answer"] for r in _records(path)[1:]] == ["y", "n", "n"]
+
+
+def test_a_corrupted_middle_line_is_an_error_naming_it(tmp_path):
+    path = tmp_path / "log.jsonl"
+    _session(path, iterations=4).run(_person("y\nn\nq\n")[0])
+    lines = path.read_text().splitlines()
+    lines[1] = lines[1][:40]
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ia.LogError, match="line 2"):
+        _session(path, iterations=4)
+    lines[1] = json.dumps({**json.loads(lines[2]), "iteration": 1, "answer": "maybe"})
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ia.LogError, match="answer must be one of"):
+        ia.read_log(str(path))
+
+
+def test_a_log_of_another_session_is_refused(tmp_path):
+    path = tmp_path / "log.jsonl"
+    _session(path, iterations=3).run(_person("y\nq\n")[0])
+    with pytest.raises(ia.LogError, match="seed"):
+        _session(path, iterations=3, seed=4)
+    with pytest.raises(ia.LogError, match="config"):
+        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
+                   config=APRILConfig(es=ESConfig(budget=82)))
+    recs = _records(path)
+    recs[1]["theta"][0] += 1.0
+    path.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    with pytest.raises(ia.LogError, match="candidate id"):
+        _session(path, iterations=3)
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="iterations must be an integer >= 1"):
+        ia.Session(ENV, PARAMS, "/nonexistent/x.jsonl", iterations=0)
+    with pytest.raises(ValueError, match="seed must be an integer >= 0"):
+        ia.Session(ENV, PARAMS, "/nonexistent/x.jsonl", seed=-1)
+    with pytest.raises(ia.LogError, match="cannot read"):
+        ia.read_log("/nonexistent/x.jsonl")
+
+
+# ----- fallible experts and the view ---------------------------------------
+
+def _mc_outcome(steps):
+    return envs.MountainCarOutcome(jnp.bool_(True), jnp.int32(steps), jnp.float32(0.5))
+
+
+def test_boltzmann_expert_follows_the_logistic_law():
+    env, params = envs.make("mountain_car")
+    keys = jax.random.split(jax.random.key(0), 20000)
+    for beta, d in ((20.0, 20), (20.0, -40), (5.0, 0)):
+        e = BoltzmannExpert(env, beta)
+        p = float(jnp.mean(jax.vmap(lambda k: e(k, _mc_outcome(200 - d), _mc_outcome(200)))(keys)))
+        assert abs(p - 1 / (1 + np.exp(-d / beta))) < 0.015
+    # Unreached beats nothing short of the top: the score is the reference's.
+    e = BoltzmannExpert(env, 1.0)
+    fail = envs.MountainCarOutcome(jnp.bool_(False), jnp.int32(1000), jnp.float32(0.4))
+    assert bool(e(keys[0], _mc_outcome(999), fail))
+    with pytest.raises(ValueError, match="beta must be a finite number > 0"):
+        BoltzmannExpert(env, 0.0)
+    with pytest.raises(ValueError, match="no trajectory score"):
+        BoltzmannExpert(ENV, 1.0)
+
+
+def test_text_plot_puts_marks_on_their_rows():
+    rows = ia.text_plot([("o", np.full(10, 1.0)), ("*", np.full(10, -1.0))], width=10, height=3)
+    assert rows == ["o" * 10, " " * 10, "*" * 10]
+    rows = ia.text_plot([("o", np.zeros(4)), ("*", np.zeros(4))], width=8, height=3)
+    assert rows[1] == "#" * 8
+    ramp = ia.text_plot([("*", np.linspace(-1, 1, 5))], width=5, height=5)
+    assert [r.index("*") for r in ramp] == [4, 3, 2, 1, 0]
+
+
+def test_the_view_shows_both_outcomes_and_a_plot_per_coordinate(tmp_path):
+    s = _session(tmp_path / "log.jsonl", iterations=3)
+    text = ia.render(s.query())
+    assert "query 1 of 3" in text and text.count("distance") == 1
+    assert text.count("sensorimotor[") == ENV.sensorimotor_dim
+    assert s.query().new.candidate in text and s.best.candidate in text
+
+
+# ----- end to end: the command line ----------------------------------------
+
+CLI = [sys.executable, "-m", "april_jax.cli"]
+MC = ["interactive", "--env", "mountain_car", "--budget", "42", "--no-figure"]
+
+
+def _env():
+    env = dict(os.environ)
+    env.setdefault("APRIL_JAX_CACHE", os.path.join(ROOT, ".jax_cache"))
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _cli(args, stdin="", timeout=300):
+    return subprocess.run(CLI + args, input=stdin, capture_output=True, text=True,
+                          timeout=timeout, env=_env(), cwd=ROOT)
+
+
+def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
+    log = str(tmp_path / "mc.jsonl")
+    r = _cli(MC + ["--log", log, "--iterations", "3"], stdin="y\nwhat\nn\n")
+    assert r.returncode == 0, r.stderr
+    assert "end of input: 2 answers saved" in r.stdout and "Traceback" not in r.stderr
+    assert "'what' is not an answer" in r.stdout
+    r = _cli(MC + ["--log", log, "--iterations", "3"], stdin="s\n")
+    assert r.returncode == 0, r.stderr
+    assert "(resuming)" in r.stdout and "session complete: 3 answers" in r.stdout
+    assert [x["answer"] for x in _records(log)[1:]] == ["y", "n", "s"]
+    r = _cli(["replay", log, "--json", str(tmp_path / "summary.json")])
+    assert r.returncode == 0, r.stderr
+    assert "3 answers (1 y, 1 n, 1 skipped)" in r.stdout
+    assert json.loads((tmp_path / "summary.json").read_text())["counts"] == {"y": 1, "n": 1, "s": 1}
+    r = _cli(MC + ["--log", log, "--seed", "1"])
+    assert r.returncode == 2 and "seed" in r.stderr and "Traceback" not in r.stderr
+    r = _cli(["interactive", "--env", "mountain_car", "--log", log, "--expert", "flip=2"])
+    assert r.returncode == 2 and "must be a number in [0, 1]" in r.stderr
+
+
+_ON_A_TTY = (
+    "import fcntl, os, sys, termios\n"
+    "os.setsid()\n"
+    "fcntl.ioctl(0, termios.TIOCSCTTY, 0)  # the pty becomes the controlling terminal\n"
+    "os.execv(sys.executable, [sys.executable, '-m', 'april_jax.cli', *sys.argv[1:]])\n")
+
+
+def _pty_session(args, keys, timeout=300):
+    """Run the CLI on a pseudo-terminal; send each key once its prompt is shown."""
+    master, slave = os.openpty()
+    proc = subprocess.Popen([sys.executable, "-c", _ON_A_TTY, *args], stdin=slave,
+                            stdout=slave, stderr=slave, env=_env(), cwd=ROOT)
+    os.close(slave)
+    out, sent = b"", 0
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            ready, _, _ = select.select([master], [], [], 1.0)
+            if ready:
+                try:
+                    chunk = os.read(master, 65536)
+                except OSError:  # EIO: the child closed the terminal
+                    break
+                if not chunk:
+                    break
+                out += chunk
+            if sent < len(keys) and out.count(b"[q]uit: ") > sent:
+                os.write(master, keys[sent])
+                sent += 1
+        rc = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        os.close(master)
+    return rc, out.decode("utf-8", "replace")
+
+
+def test_cli_on_a_terminal_bad_key_quit_resume_and_ctrl_c(tmp_path):
+    log = str(tmp_path / "tty.jsonl")
+    rc, out = _pty_session(MC + ["--log", log, "--iterations", "4"], [b"x\n", b"y\n", b"q\n"])
+    assert rc == 0 and "'x' is not an answer" in out, out[-2000:]
+    assert "quit: 1 answer saved" in out
+    shown = out.rsplit("--- query 2 of 4: new candidate ", 1)[1][:8]
+    rc, out = _pty_session(MC + ["--log", log], [b"n\n", b"\x03"])
+    assert rc == 0 and "Traceback" not in out, out[-2000:]
+    assert f"--- query 2 of 4: new candidate {shown}" in out  # the same next candidate
+    assert "interrupted: 2 answers saved" in out
+    assert [x["answer"] for x in _records(log)[1:]] == ["y", "n"]
