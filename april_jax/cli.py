@@ -238,7 +238,21 @@ def _answers(n: int) -> str:
 def _interactive(args) -> int:
     """``april interactive``: exit 0 on completion, quit, end of input and Ctrl-C."""
     log = args.log
-    answered = [0]
+    live = {}
+
+    def saved() -> str:
+        # Count what the log holds: an interrupt can fall between an answer's
+        # record and the next query.
+        if "session" in live:
+            n = live["session"].done
+        else:
+            try:
+                from april_jax.interactive import read_log
+                n = len(read_log(log).answers)
+            except Exception:
+                n = 0
+        return _answers(n)
+
     try:
         import envs
         from april_jax import interactive as ia
@@ -271,7 +285,7 @@ def _interactive(args) -> int:
         except (ia.LogError, ValueError) as err:
             print(f"april interactive: {err}", file=sys.stderr)
             return 2
-        answered[0] = session.done
+        live["session"] = session
         if session.mismatches:
             print(f"warning: the rebuilt outcomes differ from the logged ones at iterations "
                   f"{session.mismatches[:10]} (another version or machine?)")
@@ -290,9 +304,7 @@ def _interactive(args) -> int:
         else:
             print(f"{_answers(session.done)} in the log; asking {iterations - session.done} more "
                   f"(self-training takes a few seconds per query)", flush=True)
-        status = session.run(expert, iterations,
-                             on_query=lambda q: answered.__setitem__(0, q.iteration - 1))
-        answered[0] = session.done
+        status = session.run(expert, iterations)
         if status == "quit":
             print(f"quit: {_answers(session.done)} saved in {log}; run the same command to resume")
             return 0
@@ -300,11 +312,11 @@ def _interactive(args) -> int:
         print(ia.summarise(session).summary())
         return 0
     except EOFError:
-        print(f"end of input: {_answers(answered[0])} saved in {log}; run the same command to "
+        print(f"end of input: {saved()} saved in {log}; run the same command to "
               f"resume")
         return 0
     except KeyboardInterrupt:
-        print(f"\ninterrupted: {_answers(answered[0])} saved in {log}; run the same command to "
+        print(f"\ninterrupted: {saved()} saved in {log}; run the same command to "
               f"resume")
         return 0
 

@@ -46,19 +46,23 @@ SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
 
 
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
-                sigma0: float = 0.5, irl_config: Any = None) -> Any:
+                sigma0: float = 0.5, irl_config: Any = None, expert: Any = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
-    ``budget`` the self-training (APRIL) and policy-search (IRL) budget.
+    ``budget`` the self-training (APRIL) and policy-search (IRL) budget,
+    ``expert`` APRIL's jittable expert (default the env's emulated one).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
+    if expert is not None and name not in ("april", "april-utility"):
+        raise ValueError(f"make_method: expert applies to APRIL only, not {name!r}")
     policy = MLPPolicy.for_env(env)
     es = ESConfig(budget=budget, sigma0=sigma0)
     if name in ("april", "april-utility"):
         crit = "aeus" if name == "april" else "utility"
-        return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit))
+        return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit),
+                           expert=expert)
     if name in ("irl", "irl-goal"):
         from april_jax.irl import IRLConfig, IRLMethod
         strong = dict(terminal_feature=True, select="closest") if name == "irl-goal" else {}
@@ -79,8 +83,9 @@ def run_method(name: str, env: Any, params: Any, setting: str, *, runs: int, poi
     method = make_method(name, env, points, **method_kwargs)
     ck = None
     if out is not None:
-        tag = (label or name).replace(" ", "_").replace("/", "_").replace(",", "")
-        ck = os.path.join(out, "checkpoints", f"{tag}_{env.name}_{setting}.npz")
+        clean = lambda t: t.replace(" ", "_").replace("/", "_").replace(",", "")  # noqa: E731
+        ck = os.path.join(out, "checkpoints", f"{clean(label or name)}_{env.name}_"
+                                              f"{clean(setting)}.npz")
     t0 = time.perf_counter()
     res = drive(method, jax.random.key(seed), params, runs, points, checkpoint=ck,
                 resume=resume, progress=progress)

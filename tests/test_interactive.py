@@ -283,9 +283,12 @@ def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "end of input: 2 answers saved" in r.stdout and "Traceback" not in r.stderr
     assert "'what' is not an answer" in r.stdout
+    with open(log, "a") as f:
+        f.write('{"type":"answer","iter')  # a crash mid-write
     r = _cli(MC + ["--log", log, "--iterations", "3"], stdin="s\n")
     assert r.returncode == 0, r.stderr
     assert "(resuming)" in r.stdout and "session complete: 3 answers" in r.stdout
+    assert "line 4 is not a complete record" in r.stdout and os.path.exists(log + ".bad")
     assert [x["answer"] for x in _records(log)[1:]] == ["y", "n", "s"]
     r = _cli(["replay", log, "--json", str(tmp_path / "summary.json")])
     assert r.returncode == 0, r.stderr

@@ -1,0 +1,96 @@
+"""APRIL with a fallible expert: answers flipped with probability p, or Boltzmann.
+
+    python benchmarks/robustness.py [--runs 101] [--iterations 40] [--seed 0]
+        [--flips 0 0.1 0.2] [--betas-cancer 0.1] [--betas-mc 20]
+        [--envs cancer mountain_car] [--budget 200] [--out results/robustness] [--resume]
+
+The emulated expert of each env (cancer at noise σ = 0, mountain car) answers
+through :class:`april_jax.loop.NoisyExpert` (each answer flipped with
+probability p, independently) or :class:`april_jax.loop.BoltzmannExpert`
+(the new demonstration preferred with probability sigmoid(Δs / β), Δs the
+difference of the env's trajectory scores: steps on mountain car, M + W on
+cancer). Same seeds in every setting, so p = 0 is the Fig. 2 / Fig. 3 APRIL
+curve. Writes ``OUT/results.csv`` (setting = ``cancer flip 0.1`` ...) and
+``OUT/robustness.png``; prints the summary tables and the wall time of each
+setting. Checkpoints under ``OUT/checkpoints``; ``--resume`` continues.
+"""
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import envs  # noqa: E402
+from april_jax import report, studies  # noqa: E402
+from april_jax.cli import _compile_cache  # noqa: E402
+from april_jax.loop import BoltzmannExpert, NoisyExpert  # noqa: E402
+
+
+def _experts(env, params, flips, betas):
+    for p in flips:
+        yield f"flip {p:g}", NoisyExpert(env, p)
+    for b in betas:
+        yield f"boltzmann {b:g}", BoltzmannExpert(env, b, params)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=101)
+    ap.add_argument("--iterations", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--budget", type=int, default=200)
+    ap.add_argument("--flips", type=float, nargs="*", default=[0.0, 0.1, 0.2])
+    ap.add_argument("--betas-cancer", type=float, nargs="*", default=[0.1],
+                    help="Boltzmann temperatures on cancer (units of M + W)")
+    ap.add_argument("--betas-mc", type=float, nargs="*", default=[20.0],
+                    help="Boltzmann temperatures on mountain car (steps)")
+    ap.add_argument("--envs", nargs="+", default=["cancer", "mountain_car"],
+                    choices=["cancer", "mountain_car"])
+    ap.add_argument("--out", default="results/robustness")
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    studies.check_study_arguments(ap, args)
+    for p in args.flips:
+        if not 0.0 <= p <= 1.0:
+            ap.error(f"--flips: each p must be in [0, 1], got {p}")
+    for b in args.betas_cancer + args.betas_mc:
+        if not b > 0.0:
+            ap.error(f"--betas-*: each beta must be > 0, got {b}")
+    _compile_cache()
+    t_all = time.perf_counter()
+    curves, panels = [], []
+    for name in args.envs:
+        env, params = envs.make(name)
+        if name == "cancer":
+            params = dataclasses.replace(params, noise_std=0.0)
+        betas = args.betas_cancer if name == "cancer" else args.betas_mc
+        row = []
+        for setting, expert in _experts(env, params, args.flips, betas):
+            label = f"APRIL, {setting}"
+            c, sec = studies.run_method(
+                "april", env, params, f"{name} {setting}", runs=args.runs,
+                points=args.iterations, seed=args.seed, out=args.out, resume=args.resume,
+                progress=False if args.no_progress else None, label=label,
+                budget=args.budget, expert=expert)
+            print(f"  {name} {label}: {args.runs} runs x {args.iterations} in {sec:.1f} s",
+                  flush=True)
+            row.append(c)
+        extra = "survival" if name == "cancer" else None
+        print(report.summary_table(row, studies.SUCCESS[name], extra=extra), flush=True)
+        curves += row
+        title = "cancer, noise σ = 0" if name == "cancer" else "mountain car"
+        panels.append((title, row))
+    path = os.path.join(args.out, "results.csv")
+    report.write_csv(path, curves)
+    wrote = report.plot_curves(os.path.join(args.out, "robustness.png"), panels,
+                               "true performance of the best policy (lower is better)")
+    print(f"wrote {path}" + (" and robustness.png" if wrote else ""))
+    print(f"robustness: total wall time {time.perf_counter() - t_all:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
