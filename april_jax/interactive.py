@@ -404,9 +404,10 @@ def text_plot(series: list[tuple[str, np.ndarray]], width: int = 64, height: int
               lo: float = -1.0, hi: float = 1.0) -> list[str]:
     """A small character plot of one or more series over time.
 
-    ``series``: (mark, values) pairs; each is resampled to ``width`` columns
-    (nearest step) and drawn with its one-character mark; where marks
-    overlap ``#`` is drawn. Rows span [lo, hi] top to bottom.
+    ``series``: (mark, values) pairs of equal length T (NaN: no value, e.g.
+    after the trajectory ended); column c shows step ``c·T // width``, so
+    series share one time axis. Each is drawn with its one-character mark;
+    where marks overlap ``#`` is drawn. Rows span [lo, hi] top to bottom.
     """
     grid = [[" "] * width for _ in range(height)]
     for mark, values in series:
@@ -415,8 +416,11 @@ def text_plot(series: list[tuple[str, np.ndarray]], width: int = 64, height: int
             continue
         idx = np.minimum((np.arange(width) * values.size) // width, values.size - 1)
         cols = values[idx]
-        rows = np.clip(np.round((hi - cols) / (hi - lo) * (height - 1)), 0, height - 1)
-        for c, r in enumerate(rows.astype(int)):
+        rows = np.round((hi - cols) / (hi - lo) * (height - 1))
+        for c, r in enumerate(rows):
+            if not np.isfinite(r):
+                continue
+            r = int(min(max(r, 0), height - 1))
             cell = grid[r][c]
             grid[r][c] = mark if cell in (" ", mark) else "#"
     return ["".join(row) for row in grid]
@@ -438,9 +442,10 @@ def render(query: Query) -> str:
            f"(from {origin}); best so far from iteration {best.iteration} ---", *rows]
     T = max(new.sm.shape[0], 1)
     for label, i in _view(query.env):
-        lines = text_plot([("o", best.sm[best.valid, i]), ("*", new.sm[new.valid, i])])
+        lines = text_plot([("o", np.where(best.valid, best.sm[:, i], np.nan)),
+                           ("*", np.where(new.valid, new.sm[:, i], np.nan))])
         out.append(f"{label} (scaled to [-1, 1]; * new, o best, # both; time ->, "
-                   f"{T} steps max)")
+                   f"{T} steps; blank after the end)")
         for j, line in enumerate(lines):
             tick = "+1" if j == 0 else ("-1" if j == len(lines) - 1 else "  ")
             out.append(f"  {tick} |{line}")

@@ -249,6 +249,9 @@ def test_text_plot_puts_marks_on_their_rows():
     assert rows[1] == "#" * 8
     ramp = ia.text_plot([("*", np.linspace(-1, 1, 5))], width=5, height=5)
     assert [r.index("*") for r in ramp] == [4, 3, 2, 1, 0]
+    # A trajectory that ended early leaves the rest of the shared time axis blank.
+    rows = ia.text_plot([("*", [0.0, 0.0, np.nan, np.nan])], width=8, height=3)
+    assert rows[1] == "****    "
 
 
 def test_the_view_shows_both_outcomes_and_a_plot_per_coordinate(tmp_path):
