@@ -184,6 +184,9 @@ def _run(args) -> int:
     extra = "survival" if args.env == "cancer" else None
     print(report.summary_table([curve], studies.SUCCESS[args.env],
                                wanted=sorted({*report.CHECKPOINTS, args.iterations}), extra=extra))
+    studies._print_health([curve])
+    if not studies.is_writer():
+        return 0
     path = os.path.join(args.out, "results.csv")
     report.write_csv(path, [curve])
     print(f"wrote {path}")
@@ -355,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--out", default="results")
 
+    from april_jax import studies as studies_mod
     from april_jax.studies import METHODS
 
     run = sub.add_parser("run", help="R independent runs of one method; results.csv and a table")
@@ -371,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--out", required=True)
     run.add_argument("--resume", action="store_true")
     run.add_argument("--no-progress", action="store_true")
+    studies_mod.add_distributed_arguments(run)
 
     rep = sub.add_parser("reproduce", help="the paper's Fig. 2 and Fig. 3 studies")
     rep.add_argument("--quick", action="store_true", help="11 runs, noise 0 and 0.1")
@@ -380,6 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--out", default="results")
     rep.add_argument("--resume", action="store_true")
     rep.add_argument("--no-progress", action="store_true")
+    studies_mod.add_distributed_arguments(rep)
 
     import envs
 
@@ -404,6 +410,8 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--json", default=None, help="also write the summary as JSON here")
 
     args = ap.parse_args(argv)
+    if args.command in ("run", "reproduce"):
+        studies_mod.start_distributed({"run": run, "reproduce": rep}[args.command], args)
     if args.command == "interactive":
         return _interactive(args)
     if args.command == "replay":

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import json
 import os
 import sys
 import time
@@ -35,8 +36,8 @@ import numpy as np
 from april_jax._checks import check_positive_int
 from april_jax.evaluate import Performance
 
-__all__ = ["Progress", "Results", "drive", "load_checkpoint", "run", "save_checkpoint",
-           "trace_count"]
+__all__ = ["Progress", "Results", "drive", "init_distributed", "load_checkpoint", "run",
+           "save_checkpoint", "trace_count"]
 
 FORMAT_VERSION = 1
 
@@ -78,6 +79,10 @@ class Results(NamedTuple):
       extras: ``name -> (R, points)`` (cancer: ``survival``).
       state: the method's final state (every leaf with leading axis R).
       seconds: wall time of each step (the first includes compilation).
+      health: ``name -> (R,)`` per-run counts of numerical trouble, from the
+        method's ``health(state)`` (APRIL: ``nonfinite`` trajectories,
+        ``dropped_clusters``, ``unconverged`` RankSVM solves); empty for a
+        method without one.
     """
 
     value: np.ndarray
@@ -85,6 +90,7 @@ class Results(NamedTuple):
     extras: dict[str, np.ndarray]
     state: Any
     seconds: list[float]
+    health: dict[str, np.ndarray] = {}
 
 
 class Progress:
@@ -131,7 +137,12 @@ def _flat(tree) -> dict[str, Any]:
 
 def save_checkpoint(path: str, state: Any, curves: dict[str, np.ndarray], points: int,
                     fingerprint: str) -> None:
-    """Write ``state`` and the curves so far to ``path`` atomically (tmp + rename)."""
+    """Write ``state`` and the curves so far to ``path`` atomically (tmp + rename).
+
+    An ``.npz`` of plain arrays (PRNG keys as their key data) read back with
+    ``allow_pickle=False``; ``meta:json`` holds the metadata as JSON (format,
+    points done, the configuration's fingerprint, the time written).
+    """
     arrays = {}
     for name, leaf in _flat(state).items():
         if _is_key(leaf):
@@ -143,6 +154,10 @@ def save_checkpoint(path: str, state: Any, curves: dict[str, np.ndarray], points
     arrays["meta:points"] = np.asarray(points, np.int64)
     arrays["meta:fingerprint"] = np.asarray(fingerprint)
     arrays["meta:version"] = np.asarray(FORMAT_VERSION, np.int64)
+    arrays["meta:json"] = np.asarray(json.dumps({
+        "format": FORMAT_VERSION, "points": int(points), "fingerprint": fingerprint,
+        "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "curves": sorted(curves), "leaves": len(arrays)}))
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = f"{path}.tmp{os.getpid()}.npz"
     with open(tmp, "wb") as f:
@@ -150,6 +165,20 @@ def save_checkpoint(path: str, state: Any, curves: dict[str, np.ndarray], points
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def _check_fingerprint(path: str, fingerprint: str) -> None:
+    with np.load(path, allow_pickle=False) as data:
+        version = int(data["meta:version"])
+        if version != FORMAT_VERSION:
+            raise ValueError(f"load_checkpoint: {path} has format {version}, "
+                             f"this version reads {FORMAT_VERSION}")
+        saved = str(data["meta:fingerprint"])
+    if saved != fingerprint:
+        raise ValueError(
+            f"load_checkpoint: {path} was written by another configuration\n"
+            f"  saved:   {saved}\n  current: {fingerprint}\n"
+            "remove it or drop --resume to start afresh")
 
 
 def load_checkpoint(path: str, template: Any, fingerprint: str):
@@ -162,17 +191,8 @@ def load_checkpoint(path: str, template: Any, fingerprint: str):
     Returns:
       ``(state, curves, points)``.
     """
+    _check_fingerprint(path, fingerprint)
     with np.load(path, allow_pickle=False) as data:
-        version = int(data["meta:version"])
-        if version != FORMAT_VERSION:
-            raise ValueError(f"load_checkpoint: {path} has format {version}, "
-                             f"this version reads {FORMAT_VERSION}")
-        saved = str(data["meta:fingerprint"])
-        if saved != fingerprint:
-            raise ValueError(
-                f"load_checkpoint: {path} was written by another configuration\n"
-                f"  saved:   {saved}\n  current: {fingerprint}\n"
-                "remove it or drop --resume to start afresh")
         leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
         out = []
         for p, leaf in leaves:
@@ -230,6 +250,11 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
     check_positive_int("points", points, "drive")
     if resume and not checkpoint:
         raise ValueError("drive: resume=True needs a checkpoint path")
+    limit = getattr(method, "max_points", None)
+    if limit is not None and points > limit:
+        raise ValueError(f"drive: points must be <= {limit}, the capacity of "
+                         f"{getattr(method, 'name', type(method).__name__)}'s archive "
+                         f"(queries={limit}), got {points}")
     n_dev = _devices(runs, devices)
     batch = -(-runs // n_dev) * n_dev
     per = method.points_per_step
@@ -237,50 +262,69 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
 
     curves: dict[str, np.ndarray] = {}
     done = 0
+    if resume and os.path.exists(checkpoint):
+        _check_fingerprint(checkpoint, fingerprint)  # before anything compiles
     # ``init`` runs at the Python level (a method may read files, e.g. IRL's
     # cached reference policy); each method jits its own work inside.
     state = method.init(key, params, batch)
     if resume and os.path.exists(checkpoint):
         state, curves, done = load_checkpoint(checkpoint, state, fingerprint)
 
+    multi = jax.process_count() > 1
     if n_dev > 1:
         from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
         mesh = Mesh(np.array(jax.devices()[:n_dev]), ("runs",))
-        state = jax.device_put(state, NamedSharding(mesh, P("runs")))
+        sharding = NamedSharding(mesh, P("runs"))
+        state = _to_global(state, sharding) if multi else jax.device_put(state, sharding)
         step = _sharded_step(method, mesh)
     else:
         step = lambda s, p: _step_jit(method, s, p)  # noqa: E731
 
+    if jax.process_index() != 0:
+        progress = False  # one progress line per study, from process 0
     bar = Progress(points, getattr(method, "name", type(method).__name__), progress)
     bar.update(done)
     seconds = []
     while done < points:
         t0 = time.perf_counter()
         state, perf = step(state, params)
-        perf = jax.tree.map(np.asarray, perf)  # blocks: the step is done
+        perf = _to_host(perf, multi)  # blocks: the step is done
         seconds.append(time.perf_counter() - t0)
         new = {"value": perf.value, "success": perf.success,
                **{"extra:" + k: v for k, v in perf.extras.items()}}
         for k, v in new.items():
             curves[k] = np.concatenate([curves[k], v], axis=1) if k in curves else v
         done += per
-        _check_state(method, state)
-        if checkpoint:
-            save_checkpoint(checkpoint, state, curves, done, fingerprint)
+        host = _to_host(state, multi, keep_keys=True) if multi else state
+        _check_state(method, host)
+        if checkpoint and jax.process_index() == 0:
+            save_checkpoint(checkpoint, host, curves, done, fingerprint)
         if on_step is not None:
             on_step(min(done, points), perf, state)
         bar.update(min(done, points), f"mean {np.mean(curves['value'][:, -1]):.4g}")
 
     cut = {k: v[:runs, :points] for k, v in curves.items()}
+    if multi:
+        state = _to_host(state, multi, keep_keys=True)
     if batch != runs:
         state = jax.tree.map(lambda x: x[:runs], state)
+    health = getattr(method, "health", None)
     return Results(
         value=cut["value"], success=cut["success"],
         extras={k[len("extra:"):]: v for k, v in cut.items() if k.startswith("extra:")},
-        state=state, seconds=seconds)
+        state=state, seconds=seconds,
+        health={k: np.asarray(v) for k, v in health(state).items()} if health else {})
 
 
 def _devices(runs: int, devices: int | None) -> int:
+    if jax.process_count() > 1:
+        # Several processes (jax.distributed): the runs span every device of
+        # every process; each process runs its devices' share.
+        total = jax.device_count()
+        if devices not in (None, total):
+            raise ValueError(f"drive: under jax.distributed devices must be None or {total} "
+                             f"(every device of every process), got {devices}")
+        return total
     available = jax.local_device_count()
     if devices is None:
         return min(available, runs)
@@ -290,8 +334,54 @@ def _devices(runs: int, devices: int | None) -> int:
     return devices
 
 
+def _to_global(tree, sharding):
+    """Host-local arrays, identical on every process → global arrays split over ``sharding``."""
+    def one(x):
+        key = _is_key(x)
+        a = np.asarray(jax.random.key_data(x)) if key else np.asarray(x)
+        g = jax.make_array_from_callback(a.shape, sharding, lambda idx: a[idx])
+        return jax.jit(jax.random.wrap_key_data, out_shardings=sharding)(g) if key else g
+    return jax.tree.map(one, tree)
+
+
+def _to_host(tree, multi: bool, keep_keys: bool = False):
+    """Numpy copies of (possibly global) arrays, gathered from every process when ``multi``.
+
+    ``keep_keys``: PRNG key leaves come back as (host-local) key arrays.
+    """
+    if not multi:
+        return jax.tree.map(np.asarray, tree)
+    from jax.experimental import multihost_utils
+
+    def one(x):
+        if _is_key(x):
+            data = multihost_utils.process_allgather(jax.jit(jax.random.key_data)(x), tiled=True)
+            return jax.random.wrap_key_data(jnp.asarray(data)) if keep_keys else data
+        out = multihost_utils.process_allgather(x, tiled=True)
+        return jnp.asarray(out) if keep_keys else np.asarray(out)
+    return jax.tree.map(one, tree)
+
+
+def init_distributed(coordinator: str, num_processes: int, process_id: int) -> None:
+    """Join a multi-process study (``jax.distributed``) before any JAX computation.
+
+    Every process runs the same script with the same arguments and its own
+    ``process_id``; ``drive`` then splits the runs over every device of every
+    process and gathers the results on each (process 0 writes checkpoints).
+    On CPUs the collectives go through gloo.
+    """
+    check_positive_int("num_processes", num_processes, "init_distributed")
+    if isinstance(process_id, bool) or not isinstance(process_id, int) or not (
+            0 <= process_id < num_processes):
+        raise ValueError(f"init_distributed: process_id must be in [0, {num_processes}), "
+                         f"got {process_id!r}")
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                               process_id=process_id)
+
+
 def _check_state(method, state) -> None:
-    """Turn a silent capacity overflow into an error (shapes are fixed)."""
+    """Let the method flag trouble after a step (APRIL: a cluster overflow warns)."""
     check = getattr(method, "check_state", None)
     if check is not None:
         check(state)

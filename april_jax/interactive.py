@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.loop import APRILConfig, APRILMethod, Proposal
+from april_jax.loop import APRILConfig, APRILMethod, Proposal, _nonfinite
 from april_jax.policy import MLPPolicy
 from april_jax.rollout import rollout_jit
 
@@ -290,7 +290,7 @@ def _commit(method: APRILMethod, state, theta, demo: Demo, answer, params):
         trajectory_sm=demo.sm[None], trajectory_valid=demo.valid[None],
         fitness=jnp.zeros((1,), jnp.float32), sigma=jnp.zeros((1, chains), jnp.float32),
         unconverged=jnp.zeros((1,), jnp.int32), chain=jnp.zeros((1,), jnp.int32),
-        key=jax.vmap(_next_key)(state.key))
+        key=jax.vmap(_next_key)(state.key), nonfinite=_nonfinite(demo.sm, demo.valid)[None])
     return method.update(state, proposal, answer[None], params)
 
 

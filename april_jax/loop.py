@@ -275,6 +275,8 @@ class APRILState:
       fitness: AEUS (or J_t) of the last demonstrated θ in self-training.
       sigma: (chains,) final step sizes of the last self-training.
       unconverged: RankSVM solves of AEUS that hit their cap, summed.
+      nonfinite: trajectories (self-training candidates' and demonstrations')
+        with a non-finite sensorimotor value on a valid step, summed.
     """
 
     archive: archive_lib.Archive
@@ -285,6 +287,7 @@ class APRILState:
     fitness: jax.Array
     sigma: jax.Array
     unconverged: jax.Array
+    nonfinite: jax.Array
 
 
 class Proposal(NamedTuple):
@@ -296,7 +299,8 @@ class Proposal(NamedTuple):
       outcome: its env outcome (what an emulated expert compares).
       trajectory_sm, trajectory_valid: (T, S), (T,) the trajectory itself, for
         a person to look at.
-      fitness, sigma, unconverged: self-training diagnostics.
+      fitness, sigma, unconverged, nonfinite: self-training diagnostics
+        (``nonfinite`` counts the demonstration too).
       chain: () int32, the ES chain the proposal came from (0: started from
         the best demonstration, ≥ 1: a restart from θ ~ N(0, I)).
       key: the run's key after this iteration.
@@ -312,6 +316,13 @@ class Proposal(NamedTuple):
     unconverged: jax.Array
     chain: jax.Array
     key: jax.Array
+    nonfinite: jax.Array
+
+
+def _nonfinite(sm, valid):
+    """Trajectories with a non-finite sensorimotor value on a valid step: (..., T, S) → (...) summed."""
+    bad = jnp.any(~jnp.isfinite(sm) & valid[..., None], axis=(-2, -1))
+    return jnp.sum(bad, dtype=jnp.int32)
 
 
 def _index0(tree):
@@ -352,6 +363,11 @@ class APRILMethod:
                 f"{self.env.name!r} has obs_dim {self.env.obs_dim}")
 
     # ----- derived static settings
+
+    @property
+    def max_points(self) -> int:
+        """The most queries a run can record: the archive's room (``queries``)."""
+        return self.queries
 
     @property
     def num_trajectories(self) -> int:
@@ -396,14 +412,15 @@ class APRILMethod:
                                         self.config.cluster_capacity, env.sensorimotor_dim,
                                         terminal=self.config.terminal_cluster)
         theta = self.policy.init(k_theta)
-        beh, outcome, _, _ = self._demonstrate_one(arch.clusters, theta, k_demo, params)
+        beh, outcome, sm, valid = self._demonstrate_one(arch.clusters, theta, k_demo, params)
         arch = archive_lib.demonstrate(arch, theta, beh, jnp.bool_(True), self.config.C,
                                        self.config.solver, self._terminal_horizon(params))
         chains = self.config.es.chains
         return APRILState(
             archive=arch, best_outcome=outcome, key=k_run, eval_key=k_eval,
             queries=jnp.int32(0), fitness=jnp.float32(0.0),
-            sigma=jnp.zeros((chains,), jnp.float32), unconverged=jnp.int32(0))
+            sigma=jnp.zeros((chains,), jnp.float32), unconverged=jnp.int32(0),
+            nonfinite=_nonfinite(sm, valid))
 
     def _fitness(self, arch, params):
         """The batched self-training criterion: thetas (R, M, n), keys (R,) → (R, M)."""
@@ -416,12 +433,14 @@ class APRILMethod:
                                                        crn, None))(thetas, keys)
             beh = jax.vmap(lambda c, sm, v: self._behaviour(c, sm, v, params, batched=True))(
                 arch.clusters, traj.sensorimotor, traj.valid)
+            bad = jax.vmap(_nonfinite)(traj.sensorimotor, traj.valid)  # (R,)
             u = beh.u
             if cfg.terminal_cluster:
                 u = archive_lib.with_terminal(u, beh.n_valid, self.env.horizon(params),
                                               cfg.cluster_capacity)
             if cfg.criterion == "utility":
-                return jax.vmap(criteria.utility)(arch.ranking, u), jnp.zeros(u.shape[0], jnp.int32)
+                zero = jnp.zeros(u.shape[0], jnp.int32)
+                return jax.vmap(criteria.utility)(arch.ranking, u), jnp.stack([zero, bad], -1)
 
             def one(args):
                 val = criteria.aeus(args[0], args[1], cfg.C, cfg.solver, chunk=cfg.aeus_chunk,
@@ -431,8 +450,10 @@ class APRILMethod:
             # Each run's solver loop alone: vmapped, every step would wait for
             # the slowest of all runs' problems (2-3x slower on cancer).
             if cfg.aeus_runs == "map":
-                return jax.lax.map(one, (arch.ranking, u))
-            return jax.vmap(one)((arch.ranking, u))
+                value, unconv = jax.lax.map(one, (arch.ranking, u))
+            else:
+                value, unconv = jax.vmap(one)((arch.ranking, u))
+            return value, jnp.stack([unconv, bad], -1)  # aux: (R, 2) counts
 
         return fitness
 
@@ -467,7 +488,7 @@ class APRILMethod:
 
         ks = jax.vmap(lambda k: jax.random.split(k, (gens, 2)))(keys)  # (R, gens, 2)
         init = (state, best, jnp.full((n_runs,), -jnp.inf, jnp.float32),
-                jnp.zeros((n_runs,), jnp.int32))
+                jnp.zeros((n_runs, 2), jnp.int32))
         (st, top, top_f, aux), _ = jax.lax.scan(generation, init, jnp.swapaxes(ks, 0, 1))
         chains = self.config.es.chains
         return ESResult(theta=top, fitness=top_f, chain=jnp.zeros((n_runs,), jnp.int32),
@@ -489,7 +510,8 @@ class APRILMethod:
             arch.clusters, es.theta, k_demo, params)
         return Proposal(theta=es.theta, behaviour=beh, outcome=outcome, trajectory_sm=sm,
                         trajectory_valid=valid, fitness=es.fitness, sigma=es.sigma,
-                        unconverged=es.aux, chain=es.chain, key=key)
+                        unconverged=es.aux[:, 0], chain=es.chain, key=key,
+                        nonfinite=es.aux[:, 1] + jax.vmap(_nonfinite)(sm, valid))
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive
@@ -502,24 +524,42 @@ class APRILMethod:
         new = dataclasses.replace(
             state, archive=new_arch, best_outcome=best_outcome, key=proposal.key,
             queries=state.queries + 1, fitness=proposal.fitness, sigma=proposal.sigma,
-            unconverged=state.unconverged + proposal.unconverged)
+            unconverged=state.unconverged + proposal.unconverged,
+            nonfinite=state.nonfinite + proposal.nonfinite)
         perf = evaluate(self.env, self.policy, new_arch.best_theta[None, :], state.eval_key,
                         params, self.eval_rollouts)
         return new, jax.tree.map(lambda x: x[0], perf)
 
 
+    def health(self, state: APRILState) -> dict:
+        """Per-run numerical health counts, each (R,) numpy int.
+
+        ``nonfinite``: trajectories with a non-finite sensorimotor value;
+        ``dropped_clusters``: sensorimotor clusters the archive had no room
+        for (``cluster_capacity``); ``unconverged``: AEUS RankSVM solves that
+        stopped at their cap (``solver.patience`` or ``max_iter``).
+        """
+        import numpy as np
+
+        return {"nonfinite": np.asarray(state.nonfinite),
+                "dropped_clusters": np.asarray(state.archive.clusters.n_dropped),
+                "unconverged": np.asarray(state.unconverged)}
+
     def check_state(self, state: APRILState) -> None:
-        """Raise if a run's archive lost clusters to capacity (never silent)."""
+        """Warn when a run's archive lost clusters to capacity (counted in :meth:`health`)."""
+        import warnings
+
         import numpy as np
 
         dropped = np.asarray(state.archive.clusters.n_dropped)
         if np.any(dropped > 0):
             runs = np.flatnonzero(dropped > 0)
-            raise RuntimeError(
+            warnings.warn(
                 f"APRIL: the archive's cluster buffer (cluster_capacity = "
-                f"{self.config.cluster_capacity}) overflowed in run(s) {runs.tolist()[:10]} "
-                f"({int(dropped.max())} clusters dropped); raise APRILConfig.cluster_capacity "
-                f"or eps (now {self.config.eps})")
+                f"{self.config.cluster_capacity}) overflowed in {runs.size} run(s) "
+                f"{runs.tolist()[:10]} (up to {int(dropped.max())} clusters dropped; counted "
+                f"in the results' health); raise APRILConfig.cluster_capacity or eps "
+                f"(now {self.config.eps})", RuntimeWarning, stacklevel=3)
 
     # ----- the batched interface the driver uses
 

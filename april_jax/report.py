@@ -21,7 +21,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["Curve", "checkpoints", "read_csv", "summary_table", "tidy_rows",
+__all__ = ["Curve", "checkpoints", "health_table", "read_csv", "summary_table", "tidy_rows",
            "write_csv", "plot_curves"]
 
 CHECKPOINTS = (5, 10, 15, 20, 25, 30, 40)
@@ -30,14 +30,17 @@ CHECKPOINTS = (5, 10, 15, 20, 25, 30, 40)
 class Curve:
     """One (method, setting) of a study: per-run curves of shape (R, T).
 
-    ``extras`` holds further (R, T) curves (cancer: ``survival``).
+    ``extras`` holds further (R, T) curves (cancer: ``survival``); ``health``
+    per-run (R,) counts of numerical trouble (:attr:`april_jax.driver.Results.health`).
     """
 
     def __init__(self, method: str, setting: str, value: np.ndarray,
-                 extras: Mapping[str, np.ndarray] | None = None):
+                 extras: Mapping[str, np.ndarray] | None = None,
+                 health: Mapping[str, np.ndarray] | None = None):
         self.method, self.setting = method, str(setting)
         self.value = np.asarray(value, float)
         self.extras = {k: np.asarray(v, float) for k, v in (extras or {}).items()}
+        self.health = {k: np.asarray(v, np.int64) for k, v in (health or {}).items()}
 
     @property
     def runs(self) -> int:
@@ -61,7 +64,11 @@ def tidy_rows(curve: Curve) -> list[dict]:
 
 
 def write_csv(path: str, curves: Sequence[Curve]) -> None:
-    """Write the curves' tidy rows to ``path`` (atomically: tmp + rename)."""
+    """Write the curves' tidy rows to ``path`` (atomically: tmp + rename).
+
+    Curves with health counts also get ``<path stem>_health.csv``
+    (``method,setting,run,<count>...``, one row per run).
+    """
     extra = sorted({k for c in curves for k in c.extras})
     columns = ["method", "setting", "run", "iteration", "value", *extra]
     buf = io.StringIO()
@@ -70,13 +77,56 @@ def write_csv(path: str, curves: Sequence[Curve]) -> None:
     for c in curves:
         for row in tidy_rows(c):
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
+    _write_text(path, buf.getvalue())
+    counts = sorted({k for c in curves for k in c.health})
+    if counts:
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=["method", "setting", "run", *counts], restval="",
+                           lineterminator="\n")
+        w.writeheader()
+        for c in curves:
+            for r in range(c.runs if c.health else 0):
+                w.writerow({"method": c.method, "setting": c.setting, "run": r,
+                            **{k: int(v[r]) for k, v in c.health.items()}})
+        _write_text(os.path.splitext(path)[0] + "_health.csv", buf.getvalue())
+
+
+def _write_text(path: str, text: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = f"{path}.tmp{os.getpid()}"
     with open(tmp, "w") as f:
-        f.write(buf.getvalue())
+        f.write(text)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+HEALTH_LABELS = {"nonfinite": "non-finite trajectories",
+                 "dropped_clusters": "dropped clusters",
+                 "unconverged": "unconverged RankSVM solves"}
+
+
+def health_table(curves: Sequence[Curve]) -> str:
+    """A markdown table of the health counts: runs affected, and total (max per run).
+
+    Empty string when no curve has health counts.
+    """
+    counts = [k for k in HEALTH_LABELS if any(k in c.health for c in curves)]
+    if not counts:
+        return ""
+    lines = ["| method | setting | " + " | ".join(HEALTH_LABELS[k] + ": runs, total (max)"
+                                                  for k in counts) + " |",
+             "|---|---|" + "---|" * len(counts)]
+    for c in curves:
+        if not c.health:
+            continue
+        cells = []
+        for k in counts:
+            v = c.health.get(k)
+            cells.append("" if v is None else
+                         f"{int(np.sum(v > 0))}/{v.size}, {int(v.sum())} ({int(v.max())})")
+        lines.append(f"| {c.method} | {c.setting} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def read_csv(path: str) -> list[Curve]:

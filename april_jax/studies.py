@@ -90,7 +90,7 @@ def run_method(name: str, env: Any, params: Any, setting: str, *, runs: int, poi
     res = drive(method, jax.random.key(seed), params, runs, points, checkpoint=ck,
                 resume=resume, progress=progress)
     seconds = time.perf_counter() - t0
-    curve = report.Curve(label or LABELS[name], setting, res.value, res.extras)
+    curve = report.Curve(label or LABELS[name], setting, res.value, res.extras, res.health)
     return curve, seconds
 
 
@@ -105,18 +105,64 @@ def add_study_arguments(ap, out: str) -> None:
     ap.add_argument("--budget", type=int, default=200)
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
+    add_distributed_arguments(ap)
+
+
+def add_distributed_arguments(ap) -> None:
+    """``--coordinator HOST:PORT --num-processes N --process-id I`` (jax.distributed)."""
+    g = ap.add_argument_group("several processes or hosts (jax.distributed)")
+    g.add_argument("--coordinator", default=None,
+                   help="HOST:PORT of process 0; every process runs the same command")
+    g.add_argument("--num-processes", type=int, default=None)
+    g.add_argument("--process-id", type=int, default=None)
+
+
+def start_distributed(ap, args) -> None:
+    """Join the multi-process study the flags describe (no-op without ``--coordinator``).
+
+    Call before any JAX computation; argparse errors name a bad flag.
+    """
+    given = [args.coordinator is not None, args.num_processes is not None,
+             args.process_id is not None]
+    if not any(given):
+        return
+    if not all(given):
+        ap.error("--coordinator, --num-processes and --process-id go together")
+    if args.num_processes < 1:
+        ap.error(f"--num-processes must be an integer >= 1, got {args.num_processes}")
+    if not 0 <= args.process_id < args.num_processes:
+        ap.error(f"--process-id must be in [0, {args.num_processes}), got {args.process_id}")
+    if ":" not in args.coordinator:
+        ap.error(f"--coordinator must be HOST:PORT, got {args.coordinator!r}")
+    from april_jax.driver import init_distributed
+    init_distributed(args.coordinator, args.num_processes, args.process_id)
+
+
+def is_writer() -> bool:
+    """True on the process that writes results (process 0; the only one without jax.distributed)."""
+    return jax.process_index() == 0
 
 
 def check_study_arguments(ap, args) -> None:
-    """Reject non-positive ``--runs``, ``--iterations``, ``--budget`` (argparse error)."""
+    """Reject non-positive ``--runs``, ``--iterations``, ``--budget`` (argparse error);
+    join a multi-process study if ``--coordinator`` is given."""
     for name in ("runs", "iterations", "budget"):
         if getattr(args, name) < 1:
             ap.error(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
+    if hasattr(args, "coordinator"):
+        start_distributed(ap, args)
+
+
+def _print_health(curves) -> None:
+    table = report.health_table(curves)
+    if table:
+        print("numerical health (runs affected / runs, total count (largest in one run)):")
+        print(table)
 
 
 def _finish(out: str | None, name: str, curves: list[report.Curve], panels,
             ylabel: str) -> None:
-    if out is None:
+    if out is None or not is_writer():
         return
     path = os.path.join(out, "results.csv")
     report.write_csv(path, curves)
@@ -146,6 +192,7 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
         curves += row
         panels.append((f"cancer, noise σ = {s:g}", row))
     print(report.summary_table(curves, SUCCESS["cancer"], extra="survival"))
+    _print_health(curves)
     _finish(out, "fig2_cancer", curves, panels, "final M + W of the best policy")
     return curves
 
@@ -166,6 +213,7 @@ def fig3(*, runs: int = 101, iterations: int = 40, seed: int = 0,
         print(f"  mountain car {c.method}: {runs} runs x {iterations} in {sec:.1f} s")
         curves.append(c)
     print(report.summary_table(curves, SUCCESS["mountain_car"]))
+    _print_health(curves)
     _finish(out, "fig3_mountain_car", curves, [("mountain car", curves)],
             "steps to the top of the best policy (1000: never)")
     return curves

@@ -52,6 +52,7 @@ def main(argv=None):
     ap.add_argument("--out", default="results/robustness")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
+    studies.add_distributed_arguments(ap)
     args = ap.parse_args(argv)
     studies.check_study_arguments(ap, args)
     for p in args.flips:
@@ -84,6 +85,9 @@ def main(argv=None):
         curves += row
         title = "cancer, noise σ = 0" if name == "cancer" else "mountain car"
         panels.append((title, row))
+    print(report.health_table(curves))
+    if not studies.is_writer():
+        return
     path = os.path.join(args.out, "results.csv")
     report.write_csv(path, curves)
     wrote = report.plot_curves(os.path.join(args.out, "robustness.png"), panels,

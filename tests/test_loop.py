@@ -162,10 +162,27 @@ def test_noisy_expert_flips_answers():
         NoisyExpert(ENV, 1.5)
 
 
-def test_cluster_overflow_is_an_error():
+def test_cluster_overflow_is_counted_and_reported():
     cfg = dataclasses.replace(CONFIG, cluster_capacity=2, eps=0.05)
-    with pytest.raises(RuntimeError, match="cluster_capacity"):
-        _run(1, config=cfg)
+    with pytest.warns(RuntimeWarning, match="cluster_capacity"):
+        res = _run(2, config=cfg)
+    assert res.health["dropped_clusters"].shape == (2,)
+    assert np.all(res.health["dropped_clusters"] > 0)
+    np.testing.assert_array_equal(res.health["dropped_clusters"],
+                                  res.state.archive.clusters.n_dropped)
+
+
+def test_health_counts_are_zero_on_a_healthy_run(six_runs):
+    assert set(six_runs.health) == {"nonfinite", "dropped_clusters", "unconverged"}
+    np.testing.assert_array_equal(six_runs.health["nonfinite"], 0)
+    np.testing.assert_array_equal(six_runs.health["dropped_clusters"], 0)
+
+
+def test_nonfinite_trajectories_are_counted():
+    from april_jax.loop import _nonfinite
+    sm = jnp.zeros((3, 4, 2)).at[1, 2, 0].set(jnp.nan).at[2, 3, 1].set(jnp.inf)
+    valid = jnp.ones((3, 4), bool).at[2, 3].set(False)  # the inf is past the end
+    assert int(_nonfinite(sm, valid)) == 1
 
 
 def test_bad_input_is_rejected_before_compiling():

@@ -57,3 +57,20 @@ def test_catches_up_reading():
     assert claims.catches_up(never, fast) is None  # dips below, then falls behind again
     with pytest.raises(AttributeError):
         claims.catches_up(slow, None)
+
+
+def test_health_counts_go_to_their_own_csv_and_table(tmp_path):
+    sick = report.Curve("APRIL", "0", np.zeros((3, 2)),
+                        health={"nonfinite": [0, 2, 0], "unconverged": [5, 0, 1]})
+    clean = report.Curve("CMA-ES", "0", np.zeros((3, 2)))
+    path = tmp_path / "results.csv"
+    report.write_csv(str(path), [sick, clean])
+    import csv
+    with open(tmp_path / "results_health.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["run"] for r in rows] == ["0", "1", "2"]  # the curve without counts has none
+    assert [r["nonfinite"] for r in rows] == ["0", "2", "0"]
+    table = report.health_table([sick, clean])
+    assert "| APRIL | 0 | 1/3, 2 (2) | 2/3, 6 (5) |" in table
+    assert "CMA-ES" not in table
+    assert report.health_table([clean]) == ""
