@@ -329,6 +329,8 @@ def _pty_session(args, keys, timeout=300):
                 if not chunk:
                     break
                 out += chunk
+            elif proc.poll() is not None:
+                break  # exited, and nothing left to read
             if sent < len(keys) and out.count(b"[q]uit: ") > sent:
                 os.write(master, keys[sent])
                 sent += 1

@@ -104,6 +104,9 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
     args = ["run", "--env", "mountain_car", "--method", "april", "--runs", "2",
             "--iterations", "12", "--budget", "42", "--no-progress"]
     cli = [sys.executable, "-m", "april_jax.cli"]
+    # JAX writes compile-cache entries in place: a process killed mid-write
+    # could leave a truncated entry, so the killed run (and its resume) use none.
+    killed_env = {**_env(), "APRIL_JAX_CACHE": "off"}
     whole = tmp_path / "whole"
     r = subprocess.run(cli + args + ["--out", str(whole)], env=_env(), cwd=ROOT,
                        capture_output=True, text=True, timeout=600)
@@ -111,7 +114,7 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
 
     killed = tmp_path / "killed"
     ck = killed / "checkpoints" / "april_mountain_car_mountain_car.npz"
-    proc = subprocess.Popen(cli + args + ["--out", str(killed)], env=_env(), cwd=ROOT,
+    proc = subprocess.Popen(cli + args + ["--out", str(killed)], env=killed_env, cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     done = 0
     deadline = time.monotonic() + 600
@@ -129,7 +132,7 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
         proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
     assert 4 <= done < 12
-    r = subprocess.run(cli + args + ["--out", str(killed), "--resume"], env=_env(), cwd=ROOT,
+    r = subprocess.run(cli + args + ["--out", str(killed), "--resume"], env=killed_env, cwd=ROOT,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert _rows(killed / "results.csv") == _rows(whole / "results.csv")
