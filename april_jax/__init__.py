@@ -15,7 +15,8 @@ Reinforcement Learning", ECML PKDD 2012. The modules follow the paper:
 * ``loop``      — the APRIL iteration, batched over runs; experts;
 * ``driver``    — the Python outer loop: ``run``/``drive``, checkpoints, progress;
 * ``irl``, ``reference``, ``cmaes`` — the baselines (SPEC §6);
-* ``studies``, ``report`` — Fig. 2 / Fig. 3, tidy CSVs, tables, figures.
+* ``studies``, ``report`` — Fig. 2 / Fig. 3, tidy CSVs, tables, figures;
+* ``interactive`` — a person as the expert: session, JSON Lines log, replay.
 
     >>> import april_jax, envs
     >>> env, params = envs.make("mountain_car")
