@@ -304,7 +304,10 @@ def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
 
 
 _ON_A_TTY = (
-    "import fcntl, os, sys, termios\n"
+    "import fcntl, os, signal, sys, termios\n"
+    # A shell without job control starts background jobs with SIGINT ignored,
+    # and children inherit that; a terminal's Ctrl-C must reach this one.
+    "signal.signal(signal.SIGINT, signal.SIG_DFL)\n"
     "os.setsid()\n"
     "fcntl.ioctl(0, termios.TIOCSCTTY, 0)  # the pty becomes the controlling terminal\n"
     "os.execv(sys.executable, [sys.executable, '-m', 'april_jax.cli', *sys.argv[1:]])\n")
