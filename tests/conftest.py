@@ -14,3 +14,20 @@ _cache = os.environ.get(
 )
 jax.config.update("jax_compilation_cache_dir", os.path.abspath(_cache))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop the in-memory compiled programs after each test module.
+
+    With every module's executables alive in one process, the full suite
+    segfaulted inside jaxlib while deserialising a cached executable (in
+    test_version_space, ~270 tests in); each module alone, or the suite
+    without any one of several modules, passed. Later modules recompile or
+    read the persistent cache.
+    """
+    yield
+    jax.clear_caches()

@@ -2,6 +2,7 @@
 
 import contextlib
 import csv
+import logging
 import os
 import signal
 import subprocess
@@ -24,31 +25,38 @@ ENV = Reach()
 CONFIG = APRILConfig(es=ESConfig(budget=42))
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-_COMPILES = []
-_ARMED = [False]
+class _Compiles(logging.Handler):
+    """Collects JAX's own log lines about tracing and compiling (``jax_log_compiles``)."""
 
+    def __init__(self):
+        super().__init__(level=logging.DEBUG)
+        self.lines = []
 
-def _listener(event, duration, **kwargs):
-    # Tracing happens even when the persistent cache spares the compile.
-    if _ARMED[0] and event in ("/jax/core/compile/backend_compile_duration",
-                               "/jax/core/compile/jaxpr_trace_duration"):
-        _COMPILES.append(event)
-
-
-jax.monitoring.register_event_duration_secs_listener(_listener)
+    def emit(self, record):
+        msg = record.getMessage()
+        if "Finished tracing" in msg or "Compiling" in msg or "Finished XLA compilation" in msg:
+            self.lines.append(msg)
 
 
 @contextlib.contextmanager
 def no_compile():
-    """Assert that nothing is compiled inside the block."""
+    """Assert that nothing is traced or compiled inside the block.
+
+    Uses JAX's compile log, switched on only inside the block (a process-wide
+    jax.monitoring listener, the first version of this check, was followed by
+    a segfault in a later test's cache read in the full suite).
+    """
     jax.random.key(0)  # the key constructor itself, compiled once per process
-    _COMPILES.clear()
-    _ARMED[0] = True
+    handler = _Compiles()
+    logger = logging.getLogger("jax")
+    logger.addHandler(handler)
     try:
-        yield
+        with jax.log_compiles(True):
+            yield
     finally:
-        _ARMED[0] = False
-    assert not _COMPILES, f"{len(_COMPILES)} programs traced or compiled before the error"
+        logger.removeHandler(handler)
+    assert not handler.lines, (f"{len(handler.lines)} programs traced or compiled before the "
+                               f"error: {handler.lines[:3]}")
 
 
 def test_the_compile_detector_detects_a_compile():
