@@ -40,16 +40,22 @@ import time
 import numpy as np
 
 
-def _positive_int(name):
+def _int_at_least(name, minimum):
     def parse(text):
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {text!r}")
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 1, got {value}")
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= {minimum}, "
+                                             f"got {text!r}")
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer >= {minimum}, "
+                                             f"got {value}")
         return value
     return parse
+
+
+def _positive_int(name):
+    return _int_at_least(name, 1)
 
 
 def _demo(args) -> int:
@@ -134,18 +140,6 @@ def _compile_cache() -> None:
     import jax
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
-def _nonneg_int(name):
-    def parse(text):
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {text!r}")
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer >= 0, got {value}")
-        return value
-    return parse
 
 
 def _nonneg_float(name):
@@ -334,15 +328,8 @@ def _replay(args) -> int:
             return 2
         print(rep.summary())
         if args.json:
-            summary = {"log": args.log, "env": rep.session.env.name, "seed": rep.session.seed,
-                       "answers": rep.session.done, "counts": rep.counts,
-                       "best_iteration": rep.session.best.iteration,
-                       "best_outcome": rep.session.best.outcome,
-                       "agreement": rep.agreement,
-                       "value": [None if np.isnan(v) else float(v) for v in rep.value],
-                       "utility": [float(u) for u in rep.utility],
-                       "iterations": [int(i) for i in rep.iterations]}
-            ia._write_atomic(args.json, json.dumps(summary, indent=1) + "\n")
+            from april_jax.report import write_text_atomic
+            write_text_atomic(args.json, json.dumps(rep.as_dict(), indent=1) + "\n")
             print(f"wrote {args.json}")
         return 0
     except KeyboardInterrupt:
@@ -396,7 +383,7 @@ def main(argv: list[str] | None = None) -> int:
     inter.add_argument("--iterations", type=_positive_int("--iterations"), default=None,
                        help="answers the log should hold at the end (default 20, or the "
                             "log's)")
-    inter.add_argument("--seed", type=_nonneg_int("--seed"), default=None,
+    inter.add_argument("--seed", type=_int_at_least("--seed", 0), default=None,
                        help="the run's seed (default 0, or the log's)")
     inter.add_argument("--budget", type=_positive_int("--budget"), default=None,
                        help="self-training evaluations per query (default 200, or the log's)")

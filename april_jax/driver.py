@@ -282,6 +282,7 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
 
     if jax.process_index() != 0:
         progress = False  # one progress line per study, from process 0
+    gathered = None
     bar = Progress(points, getattr(method, "name", type(method).__name__), progress)
     bar.update(done)
     seconds = []
@@ -295,17 +296,23 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
         for k, v in new.items():
             curves[k] = np.concatenate([curves[k], v], axis=1) if k in curves else v
         done += per
-        host = _to_host(state, multi, keep_keys=True) if multi else state
-        _check_state(method, host)
+        # Under jax.distributed the state is gathered only to be written (the
+        # check then runs on the final state).
+        gathered = _to_host(state, multi, keep_keys=True) if multi and checkpoint else None
+        if not multi or checkpoint:
+            _check_state(method, state if gathered is None else gathered)
         if checkpoint and jax.process_index() == 0:
-            save_checkpoint(checkpoint, host, curves, done, fingerprint)
+            save_checkpoint(checkpoint, state if gathered is None else gathered, curves, done,
+                            fingerprint)
         if on_step is not None:
             on_step(min(done, points), perf, state)
         bar.update(min(done, points), f"mean {np.mean(curves['value'][:, -1]):.4g}")
 
     cut = {k: v[:runs, :points] for k, v in curves.items()}
     if multi:
-        state = _to_host(state, multi, keep_keys=True)
+        state = gathered if gathered is not None else _to_host(state, multi, keep_keys=True)
+        if gathered is None:
+            _check_state(method, state)
     if batch != runs:
         state = jax.tree.map(lambda x: x[:runs], state)
     health = getattr(method, "health", None)

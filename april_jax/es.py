@@ -124,8 +124,9 @@ class ESResult(NamedTuple):
       sigma: (chains,) final step sizes.
       accepted: (chains,) int32, generations whose best offspring replaced the parent.
       parents: (chains, n) final parents; parent_fitness: (chains,).
-      aux: () the sum over all fitness calls of the auxiliary count a fitness
-        with ``has_aux=True`` returns (0 otherwise), e.g. unconverged solves.
+      aux: the sum over all fitness calls of the auxiliary counts a fitness
+        with ``has_aux=True`` returns, per run (any trailing shape; the APRIL
+        loop returns (unconverged solves, non-finite trajectories)); 0 otherwise.
     """
 
     theta: jax.Array

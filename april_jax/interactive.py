@@ -54,8 +54,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.loop import APRILConfig, APRILMethod, Proposal, _nonfinite
+from april_jax.loop import APRILConfig, APRILMethod, Proposal, _int, _nonfinite
 from april_jax.policy import MLPPolicy
+from april_jax.report import write_text_atomic
 from april_jax.rollout import rollout_jit
 
 __all__ = [
@@ -191,35 +192,6 @@ def read_log(path: str) -> LogContents:
     return LogContents(header, records[1:], bad)
 
 
-def _fsync_dir(path: str) -> None:
-    try:
-        fd = os.open(os.path.dirname(os.path.abspath(path)), os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _write_atomic(path: str, text: str) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".jsonl")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_dir(path)
-
-
 def _append(path: str, record: dict) -> None:
     """Append one record as a line, durably (one write, then fsync)."""
     data = (json.dumps(record, separators=(",", ":")) + "\n").encode("utf-8")
@@ -340,6 +312,7 @@ class Query:
     key: jax.Array          # the run's key at this iteration (emulated experts)
     env: Any
     params: Any
+    demo: Demo | None = None  # the demonstration as the archive will take it
 
 
 class Expert(Protocol):
@@ -539,11 +512,6 @@ class TerminalExpert:
 # The session
 # --------------------------------------------------------------------------
 
-def _check_int(name, value, minimum, where):
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{where}: {name} must be an integer >= {minimum}, got {value!r}")
-
-
 class Session:
     """One APRIL run driven by an :class:`Expert`, logged to (and resumed from) ``log``.
 
@@ -567,8 +535,8 @@ class Session:
 
     def __init__(self, env, params, log: str, *, seed: int = 0, iterations: int = 20,
                  config: APRILConfig | None = None, notify: Callable[[str], None] | None = None):
-        _check_int("seed", seed, 0, "Session")
-        _check_int("iterations", iterations, 1, "Session")
+        _int("seed", seed, 0, "Session")
+        _int("iterations", iterations, 1, "Session")
         config = APRILConfig() if config is None else config
         if not isinstance(config, APRILConfig):
             raise ValueError(f"Session: config must be an APRILConfig, got {config!r}")
@@ -591,7 +559,7 @@ class Session:
         for rec in (contents.answers if contents else []):
             self._replay_one(rec)
         if contents is None:
-            _write_atomic(log, json.dumps(header, separators=(",", ":")) + "\n")
+            write_text_atomic(log, json.dumps(header, separators=(",", ":")) + "\n")
 
     @classmethod
     def rebuild(cls, log: str, env, params, config: APRILConfig,
@@ -672,9 +640,10 @@ class Session:
     def query(self) -> Query:
         """Self-train, demonstrate and return the next query (jitted; seconds)."""
         theta, chain, _ = _propose(self.method, self.state, self.params)
-        _, shown = self._demo(np.asarray(theta), self.done + 1)
+        demo, shown = self._demo(np.asarray(theta), self.done + 1)
         return Query(iteration=self.done + 1, total=self.capacity, new=shown, best=self.best,
-                     chain=int(chain), key=self.state.key[0], env=self.env, params=self.params)
+                     chain=int(chain), key=self.state.key[0], env=self.env, params=self.params,
+                     demo=demo)
 
     def answer(self, query: Query, answer: str, *, expert: str = "person",
                seconds: float | None = None) -> dict:
@@ -685,7 +654,9 @@ class Session:
             raise ValueError(f"Session.answer: query {query.iteration} is stale (the session "
                              f"is at answer {self.done + 1})")
         best_before = self.best
-        demo, shown = self._demo(query.new.theta, query.iteration)
+        demo, shown = query.demo, query.new
+        if demo is None:  # a query built by hand: demonstrate its θ now
+            demo, shown = self._demo(query.new.theta, query.iteration)
         perf = self._apply(demo, shown, answer)
         rec = {"type": "answer", "iteration": query.iteration, "answer": answer,
                "time": _now(), "seconds": None if seconds is None else round(seconds, 3),
@@ -706,7 +677,7 @@ class Session:
         propagate; every answer given before them is in the log.
         """
         iterations = self.capacity if iterations is None else iterations
-        _check_int("iterations", iterations, 1, "Session.run")
+        _int("iterations", iterations, 1, "Session.run")
         if iterations > self.capacity:
             raise ValueError(f"Session.run: iterations must be <= the archive's capacity "
                              f"{self.capacity}, got {iterations}")
@@ -735,7 +706,7 @@ def _check_header(log: str, old: dict, new: dict) -> None:
         if old.get(field) != new[field]:
             raise LogError(f"{log}: the log was written for {field} {old.get(field)!r}, this "
                            f"session has {new[field]!r}; use another log or the same settings")
-    _check_int("capacity", old.get("capacity"), 1, f"{log}: the header's")
+    _int("capacity", old.get("capacity"), 1, f"{log}: the header's")
 
 
 def _drop_bad_line(log: str, contents: LogContents, notify) -> None:
@@ -743,7 +714,7 @@ def _drop_bad_line(log: str, contents: LogContents, notify) -> None:
     with open(log + ".bad", "a", encoding="utf-8") as f:
         f.write(text + "\n")
     lines = [json.dumps(r, separators=(",", ":")) for r in [contents.header, *contents.answers]]
-    _write_atomic(log, "\n".join(lines) + "\n")
+    write_text_atomic(log, "\n".join(lines) + "\n")
     notify(f"{log}: line {lineno} is not a complete record (a crash while writing?); it was "
            f"moved to {log}.bad and the {len(contents.answers)} answer(s) before it are kept")
 
@@ -788,6 +759,16 @@ class Replay:
     iterations: np.ndarray
     agreement: float | None
     value: np.ndarray
+
+    def as_dict(self) -> dict:
+        """The summary as plain JSON values (``april replay --json``)."""
+        s = self.session
+        return {"log": s.log, "env": s.env.name, "seed": s.seed, "answers": s.done,
+                "counts": self.counts, "best_iteration": s.best.iteration,
+                "best_outcome": s.best.outcome, "agreement": self.agreement,
+                "value": [None if np.isnan(v) else float(v) for v in self.value],
+                "utility": [float(u) for u in self.utility],
+                "iterations": [int(i) for i in self.iterations]}
 
     def summary(self) -> str:
         s = self.session
@@ -840,7 +821,7 @@ def replay(log: str, env=None, params=None, config: APRILConfig | None = None,
     if config is None:
         from april_jax.es import ESConfig
         budget = header.get("budget", ESConfig().budget)
-        _check_int("budget", budget, 1, f"{log}: the header's")
+        _int("budget", budget, 1, f"{log}: the header's")
         config = APRILConfig(es=ESConfig(budget=budget))
     return summarise(Session.rebuild(log, env, params, config, notify))
 

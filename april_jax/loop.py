@@ -156,7 +156,8 @@ class BoltzmannExpert:
         except TypeError as err:
             raise ValueError("BoltzmannExpert: params must be hashable (Python numbers, "
                              "not arrays)") from err
-        if not (hasattr(self.env, "score") or self.env.name in ("mountain_car", "cancer")):
+        from april_jax.reference import has_trajectory_score
+        if not has_trajectory_score(self.env):
             raise ValueError(
                 f"BoltzmannExpert: env {self.env.name!r} has no trajectory score; give it a "
                 f"score(outcome, params) method (larger is better)")

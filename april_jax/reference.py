@@ -63,6 +63,7 @@ __all__ = [
     "reference_path",
     "reference_policy",
     "search_reference",
+    "has_trajectory_score",
     "trajectory_score",
 ]
 
@@ -159,6 +160,11 @@ def _check_int(name: str, value: Any, minimum: int, where: str) -> None:
 # --------------------------------------------------------------------------
 # The fitness: a scalar that respects the expert's order
 # --------------------------------------------------------------------------
+
+
+def has_trajectory_score(env: Any) -> bool:
+    """Whether :func:`trajectory_score` knows ``env`` (a paper task, or ``env.score``)."""
+    return hasattr(env, "score") or env.name in ("mountain_car", "cancer")
 
 
 def trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:

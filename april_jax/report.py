@@ -17,12 +17,13 @@ import csv
 import io
 import math
 import os
+import tempfile
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
 __all__ = ["Curve", "checkpoints", "health_table", "read_csv", "summary_table", "tidy_rows",
-           "write_csv", "plot_curves"]
+           "write_csv", "write_text_atomic", "plot_curves"]
 
 CHECKPOINTS = (5, 10, 15, 20, 25, 30, 40)
 
@@ -77,7 +78,7 @@ def write_csv(path: str, curves: Sequence[Curve]) -> None:
     for c in curves:
         for row in tidy_rows(c):
             w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    _write_text(path, buf.getvalue())
+    write_text_atomic(path, buf.getvalue())
     counts = sorted({k for c in curves for k in c.health})
     if counts:
         buf = io.StringIO()
@@ -88,17 +89,38 @@ def write_csv(path: str, curves: Sequence[Curve]) -> None:
             for r in range(c.runs if c.health else 0):
                 w.writerow({"method": c.method, "setting": c.setting, "run": r,
                             **{k: int(v[r]) for k, v in c.health.items()}})
-        _write_text(os.path.splitext(path)[0] + "_health.csv", buf.getvalue())
+        write_text_atomic(os.path.splitext(path)[0] + "_health.csv", buf.getvalue())
 
 
-def _write_text(path: str, text: str) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+def write_text_atomic(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file beside it, fsync, rename.
+
+    Readers see the old file or the new one, never a part; the directory is
+    fsynced too, so the rename survives a crash.
+    """
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    try:
+        dfd = os.open(d, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dfd)
+    except OSError:
+        pass
+    finally:
+        os.close(dfd)
 
 
 HEALTH_LABELS = {"nonfinite": "non-finite trajectories",
