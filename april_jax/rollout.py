@@ -11,6 +11,13 @@ under identical noise (lower-variance comparisons, SPEC/STYLE "Rollouts").
 
 Step ``t`` is *valid* when the trajectory had not ended before it: its
 sensorimotor vector then counts in the behaviour vector; the rest are masked.
+
+Multi-agent environments (``env.num_agents = N > 1``, e.g. the swarm) run the
+*same* policy on every agent: the observation of a step is (N, obs_dim), the
+action (N, action_dim), the sensorimotor vector (N, S). The trajectory then
+pools the agents: its time axis holds the T x N agent-steps, time-major
+(step t of agent a at index t * N + a), so the behaviour representation
+(SPEC §2) counts every agent's vectors; ``length`` stays in steps.
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ class Trajectory(NamedTuple):
     Attributes:
       sensorimotor: (P, K, T, S) float32, each coordinate in [-1, 1]; the
         vector of step t is (scaled policy inputs before the step, action),
-        and exactly 0 at invalid steps.
+        and exactly 0 at invalid steps (T x N agent-steps for N agents).
       valid: (P, K, T) bool, step t was taken before the trajectory ended.
       length: (P, K) int32, number of valid steps.
       outcome: the env's named outcome, leaves of shape (P, K).
@@ -123,6 +130,11 @@ def rollout(
                        common_random_numbers, early_exit_chunk)
 
 
+def num_agents(env: Any) -> int:
+    """Agents sharing the policy in ``env`` (``env.num_agents``; 1 if absent)."""
+    return int(getattr(env, "num_agents", 1))
+
+
 def _chunk_length(horizon: int, early_exit_chunk: int | None) -> int:
     """Steps per chunk of the early-exit loop (>= horizon: one plain scan)."""
     if early_exit_chunk is None:  # auto: long horizons check every 50 steps
@@ -172,13 +184,16 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
         keys = jax.random.split(key, batch)
     # Internally one flat batch B = P*K (policy-major): on a CPU a flat batch
     # vectorises several times better than (P, K, ...) broadcasting.
-    weights = policy.batch_major(jnp.repeat(thetas, k, axis=0))
+    # Every agent of a multi-agent env runs its trajectory's policy: the
+    # policy batch is B * N (agent-minor).
+    agents = num_agents(env)
+    weights = policy.batch_major(jnp.repeat(thetas, k * agents, axis=0))
 
     reset = jax.vmap(lambda kk: env.reset(kk, params))
     step = jax.vmap(lambda kk, s, a: env.step(kk, s, a, params))
-    # The policy's inputs as separate (B,) arrays: no (B, I) stack to slice.
+    # The policy's inputs as separate (B * N,) arrays: no (B, I) stack to slice.
     policy_input = jax.vmap(
-        lambda o: tuple(env.policy_input(o, params)[i] for i in range(env.obs_dim)))
+        lambda o: tuple(env.policy_input(o, params)[..., i] for i in range(env.obs_dim)))
     sensorimotor = jax.vmap(lambda o, a: env.sensorimotor(o, a, params))
     fold_in = jax.vmap(jax.random.fold_in, in_axes=(0, None))
 
@@ -193,11 +208,14 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
         # (B,) output: that keeps the loop body to a few fused kernels.
         state, length = carry
         obs = observation(state)
-        action = env.action_from_output(policy.apply_batch(weights, policy_input(obs)))
+        inputs = tuple(x.reshape(-1) for x in policy_input(obs))
+        action = env.action_from_output(policy.apply_batch(weights, inputs))
+        if agents > 1:
+            action = action.reshape(batch, agents, -1)
         sm = sensorimotor(obs, action)
         live = ~is_done(state)
         nxt = step(fold_in(keys, t), state, action)
-        return (nxt.state, length + live), tuple(sm[:, j] for j in range(sm_dim))
+        return (nxt.state, length + live), tuple(sm[..., j].reshape(-1) for j in range(sm_dim))
 
     carry = (reset(keys).state, jnp.zeros(batch, jnp.int32))
     chunk = _chunk_length(horizon, early_exit_chunk)
@@ -206,10 +224,16 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
             body, carry, jnp.arange(horizon, dtype=jnp.int32))
     else:
         (final, length), sm = _chunked_scan(body, carry, is_done, horizon, chunk,
-                                            batch, sm_dim)
+                                            batch * agents, sm_dim)
     # Done is absorbing, so the valid steps are a prefix of each trajectory.
     valid = jnp.arange(horizon)[:, None] < length[None, :]  # (T, B)
-    sm = jnp.where(valid[..., None], jnp.stack(sm, axis=-1), 0.0)
+    sm = jnp.stack(sm, axis=-1)  # (T, B * N, S)
+    if agents > 1:
+        # (T, B * N, S) -> (T * N, B, S): agent-steps, time-major.
+        sm = jnp.moveaxis(sm.reshape(horizon, batch, agents, sm_dim), 2, 1)
+        sm = sm.reshape(horizon * agents, batch, sm_dim)
+        valid = jnp.repeat(valid, agents, axis=0)
+    sm = jnp.where(valid[..., None], sm, 0.0)
     outcome = jax.vmap(lambda f: env.outcome(f, params))(final)
 
     def unflat(x, time_major=False):

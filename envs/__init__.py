@@ -2,14 +2,19 @@
 
 >>> import envs
 >>> env, params = envs.make("mountain_car")
+>>> env, params = envs.make("swarm", num_robots=8, target="dispersion")
 
 See ``envs.base`` for the contract a user's own environment must follow.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 from envs.base import Environment, StepResult, pytree_dataclass, static_field
 from envs.cancer import Cancer, CancerOutcome, CancerParams, CancerState
+from envs.swarm import TARGETS as SWARM_TARGETS
+from envs.swarm import Swarm, SwarmOutcome, SwarmParams, SwarmState
 from envs.mountain_car import (
     MountainCar,
     MountainCarOutcome,
@@ -20,6 +25,7 @@ from envs.mountain_car import (
 _REGISTRY = {
     "mountain_car": MountainCar,
     "cancer": Cancer,
+    "swarm": Swarm,
 }
 
 
@@ -28,19 +34,35 @@ def registered() -> tuple[str, ...]:
     return tuple(sorted(_REGISTRY))
 
 
-def make(name: str) -> tuple[Environment, object]:
+def make(name: str, **options) -> tuple[Environment, object]:
     """Return ``(env, default_params)`` for a registered environment name.
 
+    ``options`` are the environment's own settings (its dataclass fields),
+    e.g. ``envs.make("swarm", num_robots=12, target="dispersion")``.
+
     Raises:
-      ValueError: if ``name`` is not registered; the message lists valid names.
+      ValueError: if ``name`` is not registered (the message lists valid
+        names), or an option is not one of the env's settings or out of range.
     """
     if name not in _REGISTRY:
         raise ValueError(
             f"envs.make: unknown environment {name!r}; valid names are "
             + ", ".join(repr(n) for n in registered())
         )
-    env = _REGISTRY[name]()
+    cls = _REGISTRY[name]
+    settable = [f.name for f in dataclasses.fields(cls) if f.name not in _DESCRIPTION]
+    unknown = sorted(set(options) - set(settable))
+    if unknown:
+        raise ValueError(
+            f"envs.make({name!r}): unknown option(s) {', '.join(unknown)}; "
+            + (f"valid options are {', '.join(settable)}" if settable else "it takes none"))
+    env = cls(**options)
     return env, env.default_params()
+
+
+# Fields that describe an env's interface rather than configure it.
+_DESCRIPTION = ("name", "obs_dim", "sensorimotor_dim", "action_dim", "default_hidden",
+                "stochastic")
 
 
 __all__ = [
@@ -54,6 +76,11 @@ __all__ = [
     "MountainCarParams",
     "MountainCarState",
     "StepResult",
+    "SWARM_TARGETS",
+    "Swarm",
+    "SwarmOutcome",
+    "SwarmParams",
+    "SwarmState",
     "make",
     "pytree_dataclass",
     "registered",

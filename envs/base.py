@@ -32,7 +32,13 @@ Besides the dynamics an environment declares what the rest of APRIL needs:
 * ``metric(outcome)``: the reported performance of a trajectory (lower is
   better for both paper tasks), and ``success(outcome)``;
 * optionally ``report(outcome)``: a dict of further per-trajectory quantities
-  the studies record beside the metric (cancer: ``survival``); default none.
+  the studies record beside the metric (cancer: ``survival``); default none;
+* optionally ``score(outcome, params)``: a scalar, larger is better, consistent
+  with ``prefers``, for the reference search and the Boltzmann expert.
+
+A multi-agent env (``num_agents = N > 1``, the swarm) runs one shared policy
+on every agent: its observation is (N, obs_dim) and its action (N, action_dim);
+``policy_input`` and ``sensorimotor`` act per agent (on the last axis).
 """
 
 from __future__ import annotations
@@ -125,6 +131,10 @@ class Environment(Generic[State, Params, Outcome]):
     default_hidden: int = 0
     #: True if ``step`` draws random numbers (the paper then uses K = 11)
     stochastic: bool = False
+    #: agents that share one policy (the swarm's robots); with N > 1 the
+    #: observation is (N, obs_dim), the action (N, action_dim) and the
+    #: sensorimotor vector (N, sensorimotor_dim), per agent
+    num_agents: int = 1
 
     def default_params(self) -> Params:
         raise NotImplementedError

@@ -31,7 +31,7 @@ def test_make_returns_env_and_defaults():
     assert isinstance(env, envs.MountainCar) and params == envs.MountainCarParams()
     env, params = envs.make("cancer")
     assert isinstance(env, envs.Cancer) and params.horizon == 12 and params.noise_std == 0.0
-    assert envs.registered() == ("cancer", "mountain_car")
+    assert envs.registered() == ("cancer", "mountain_car", "swarm")
 
 
 def test_make_unknown_name_lists_valid_names():
