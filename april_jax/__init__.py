@@ -15,7 +15,9 @@ Reinforcement Learning", ECML PKDD 2012. The modules follow the paper:
 * ``loop``      — the APRIL iteration, batched over runs; experts;
 * ``driver``    — the Python outer loop: ``run``/``drive``, checkpoints, progress;
 * ``irl``, ``reference``, ``cmaes`` — the baselines (SPEC §6);
-* ``studies``, ``report`` — Fig. 2 / Fig. 3, tidy CSVs, tables, figures;
+* ``studies``, ``report`` — Fig. 2 / Fig. 3 and the swarm study, tidy CSVs,
+  tables, figures;
+* ``swarm_views`` — the swarm's robot paths as a PNG grid and a GIF;
 * ``interactive`` — a person as the expert: session, JSON Lines log, replay.
 
     >>> import april_jax, envs
@@ -24,7 +26,8 @@ Reinforcement Learning", ECML PKDD 2012. The modules follow the paper:
     >>> res.value.shape        # (runs, iterations): steps to the top, lower is better
     (8, 20)
 
-Environments live in the sibling package ``envs`` (``envs.make(name)``).
+Environments live in the sibling package ``envs`` (``envs.make(name, **options)``:
+``mountain_car``, ``cancer``, ``swarm``).
 """
 
 from april_jax import archive, behaviour, cmaes, criteria, es, evaluate, irl, loop, ranksvm, reference

@@ -1,8 +1,9 @@
 """The ``april`` console script.
 
     april demo [--env mountain_car] [--policies 1000] [--seed 0] [--out DIR]
-    april run --env {mountain_car,cancer} --method {april,irl,cmaes,onebit,april-utility}
-              --runs R --iterations T [--noise S] [--seed N] --out DIR [--resume]
+    april run --env {mountain_car,cancer,swarm} --method {april,irl,cmaes,onebit,april-utility}
+              --runs R --iterations T [--noise S] [--target T --robots N] [--seed N]
+              --out DIR [--resume]
               [--budget B] [--no-progress]
     april reproduce [--quick] [--runs R] [--iterations T] [--out DIR] [--resume]
 
@@ -160,14 +161,21 @@ def _run(args) -> int:
     import envs
     from april_jax import report, studies
 
-    env, params = envs.make(args.env)
+    swarm_options = {k: v for k, v in (("target", args.target), ("num_robots", args.robots))
+                     if v is not None}
+    if swarm_options and args.env != "swarm":
+        print(f"april run: --target and --robots apply to swarm only (got --env {args.env})",
+              file=sys.stderr)
+        return 2
+    env, params = envs.make(args.env, **swarm_options)
     if args.noise is not None:
         if args.env != "cancer":
             print(f"april run: --noise applies to cancer only (got --env {args.env})",
                   file=sys.stderr)
             return 2
         params = dataclasses.replace(params, noise_std=args.noise)
-    setting = f"{params.noise_std:g}" if args.env == "cancer" else args.env
+    setting = {"cancer": lambda: f"{params.noise_std:g}",
+               "swarm": lambda: env.target}.get(args.env, lambda: args.env)()
     _compile_cache()
     curve, seconds = studies.run_method(
         args.method, env, params, setting, runs=args.runs, points=args.iterations,
@@ -175,8 +183,9 @@ def _run(args) -> int:
         progress=False if args.no_progress else None, budget=args.budget)
     print(f"april run: {curve.method} on {args.env} (setting {setting}), {args.runs} runs x "
           f"{args.iterations} queries in {seconds:.1f} s")
-    extra = "survival" if args.env == "cancer" else None
-    print(report.summary_table([curve], studies.SUCCESS[args.env],
+    extra = {"cancer": "survival", "swarm": "spread" if setting == "dispersion"
+             else "nn_distance"}.get(args.env)
+    print(report.summary_table([curve], studies.success_threshold(env),
                                wanted=sorted({*report.CHECKPOINTS, args.iterations}), extra=extra))
     studies._print_health([curve])
     if not studies.is_writer():
@@ -337,6 +346,8 @@ def _replay(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import envs
+
     ap = argparse.ArgumentParser(prog="april", description="APRIL in JAX")
     sub = ap.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="roll out random policies and summarise them")
@@ -349,13 +360,17 @@ def main(argv: list[str] | None = None) -> int:
     from april_jax.studies import METHODS
 
     run = sub.add_parser("run", help="R independent runs of one method; results.csv and a table")
-    run.add_argument("--env", required=True, choices=["mountain_car", "cancer"])
+    run.add_argument("--env", required=True, choices=["mountain_car", "cancer", "swarm"])
     run.add_argument("--method", required=True, choices=list(METHODS))
     run.add_argument("--runs", type=_positive_int("--runs"), default=11)
     run.add_argument("--iterations", type=_positive_int("--iterations"), default=40,
                      help="queries (trajectories shown to the expert)")
     run.add_argument("--noise", type=_nonneg_float("--noise"), default=None,
                      help="cancer: std of the dynamics noise (default 0)")
+    run.add_argument("--target", default=None, choices=list(envs.SWARM_TARGETS),
+                     help="swarm: the expert's collective criterion (default aggregation)")
+    run.add_argument("--robots", type=_int_at_least("--robots", 2), default=None,
+                     help="swarm: number of robots (default 8)")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--budget", type=_positive_int("--budget"), default=200,
                      help="self-training / policy-search evaluations per iteration")
@@ -374,11 +389,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--no-progress", action="store_true")
     studies_mod.add_distributed_arguments(rep)
 
-    import envs
-
     inter = sub.add_parser("interactive", help="a person (or an emulated one) as the expert, "
                                                "logged and resumable")
-    inter.add_argument("--env", required=True, choices=list(envs.registered()))
+    inter.add_argument("--env", required=True, choices=["mountain_car", "cancer"])
     inter.add_argument("--log", required=True, help="JSON Lines log; resumed if it exists")
     inter.add_argument("--iterations", type=_positive_int("--iterations"), default=None,
                        help="answers the log should hold at the end (default 20, or the "

@@ -286,6 +286,7 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
     bar = Progress(points, getattr(method, "name", type(method).__name__), progress)
     bar.update(done)
     seconds = []
+    warned = False
     while done < points:
         t0 = time.perf_counter()
         state, perf = step(state, params)
@@ -299,8 +300,9 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
         # Under jax.distributed the state is gathered only to be written (the
         # check then runs on the final state).
         gathered = _to_host(state, multi, keep_keys=True) if multi and checkpoint else None
-        if not multi or checkpoint:
-            _check_state(method, state if gathered is None else gathered)
+        if (not multi or checkpoint) and not warned:
+            # Warn at the first trouble, and once more with the final counts.
+            warned = _check_state(method, state if gathered is None else gathered, runs)
         if checkpoint and jax.process_index() == 0:
             save_checkpoint(checkpoint, state if gathered is None else gathered, curves, done,
                             fingerprint)
@@ -311,8 +313,10 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
     cut = {k: v[:runs, :points] for k, v in curves.items()}
     if multi:
         state = gathered if gathered is not None else _to_host(state, multi, keep_keys=True)
-        if gathered is None:
-            _check_state(method, state)
+        if gathered is None or warned:
+            _check_state(method, state, runs)
+    elif warned:
+        _check_state(method, state, runs)
     if batch != runs:
         state = jax.tree.map(lambda x: x[:runs], state)
     health = getattr(method, "health", None)
@@ -387,11 +391,11 @@ def init_distributed(coordinator: str, num_processes: int, process_id: int) -> N
                                process_id=process_id)
 
 
-def _check_state(method, state) -> None:
-    """Let the method flag trouble after a step (APRIL: a cluster overflow warns)."""
+def _check_state(method, state, runs: int) -> bool:
+    """Let the method flag trouble in the first ``runs`` runs (the rest pad the
+    batch) after a step (APRIL: a cluster overflow warns); True if it did."""
     check = getattr(method, "check_state", None)
-    if check is not None:
-        check(state)
+    return bool(check(state, runs)) if check is not None else False
 
 
 def run(env: Any, config: Any = None, key: jax.Array | int = 0, *, runs: int = 1,

@@ -348,15 +348,18 @@ class IRLMethod:
         """One IRL iteration of every run; Performance fields (R, 1). Jittable."""
         return _step_jit(self, state, params)
 
-    def check_state(self, state: IRLState) -> None:
-        """Raise ``RuntimeError`` if a run lost clusters to capacity (never silent)."""
-        dropped = np.asarray(state.clusters.n_dropped)
+    def check_state(self, state: IRLState, runs: int | None = None) -> bool:
+        """Raise ``RuntimeError`` if a run lost clusters to capacity (never silent).
+
+        ``runs``: only the first ``runs`` count (the driver pads the batch)."""
+        dropped = np.asarray(state.clusters.n_dropped)[:runs]
         if np.any(dropped > 0):
             runs = np.flatnonzero(dropped > 0)
             raise RuntimeError(
                 f"IRL: the cluster buffer (capacity = {self.config.capacity}) overflowed in "
                 f"run(s) {runs.tolist()[:10]} ({int(dropped.max())} clusters dropped); raise "
                 f"IRLConfig.capacity or eps (now {self.config.eps})")
+        return False
 
     def _reference(self, params: Any) -> np.ndarray:
         if self.reference_theta is not None:

@@ -546,13 +546,16 @@ class APRILMethod:
                 "dropped_clusters": np.asarray(state.archive.clusters.n_dropped),
                 "unconverged": np.asarray(state.unconverged)}
 
-    def check_state(self, state: APRILState) -> None:
-        """Warn when a run's archive lost clusters to capacity (counted in :meth:`health`)."""
+    def check_state(self, state: APRILState, runs: int | None = None) -> bool:
+        """Warn when a run's archive lost clusters to capacity (counted in
+        :meth:`health`); return whether it warned.
+
+        ``runs``: only the first ``runs`` count (the driver pads the batch)."""
         import warnings
 
         import numpy as np
 
-        dropped = np.asarray(state.archive.clusters.n_dropped)
+        dropped = np.asarray(state.archive.clusters.n_dropped)[:runs]
         if np.any(dropped > 0):
             runs = np.flatnonzero(dropped > 0)
             warnings.warn(
@@ -561,6 +564,8 @@ class APRILMethod:
                 f"{runs.tolist()[:10]} (up to {int(dropped.max())} clusters dropped; counted "
                 f"in the results' health); raise APRILConfig.cluster_capacity or eps "
                 f"(now {self.config.eps})", RuntimeWarning, stacklevel=3)
+            return True
+        return False
 
     # ----- the batched interface the driver uses
 

@@ -266,11 +266,32 @@ def _params_dict(params: Any) -> dict:
     return out
 
 
+def _env_options(env: Any, changed_only: bool = False) -> dict:
+    """The env's own settings (e.g. the swarm's ``target``, ``num_robots``, its
+    physics), JSON-ready; only those that differ from the class defaults with
+    ``changed_only``. ``{}`` for the paper tasks, which have none."""
+    if not dataclasses.is_dataclass(env):
+        return {}
+    from envs import _DESCRIPTION
+
+    out = {}
+    for field in dataclasses.fields(env):
+        if field.name in _DESCRIPTION:
+            continue
+        value = getattr(env, field.name)
+        if changed_only and value == field.default:
+            continue
+        out[field.name] = float(np.float32(value)) if isinstance(value, float) else value
+    return out
+
+
 def _metadata(env: Any, params: Any, policy: MLPPolicy, search: ReferenceSearch) -> dict:
     """What a cached reference must match to be reused (``measured`` excluded)."""
+    options = _env_options(env)
     return {
         "format_version": FORMAT_VERSION,
         "env": env.name,
+        **({"env_options": options} if options else {}),
         "params": _params_dict(params),
         "policy": {"num_inputs": policy.num_inputs, "num_hidden": policy.num_hidden,
                    "num_outputs": policy.num_outputs},
@@ -282,9 +303,10 @@ def _metadata(env: Any, params: Any, policy: MLPPolicy, search: ReferenceSearch)
 def reference_path(env: Any, params: Any, cache_dir: str | None = None) -> str:
     """The cache file of (env, params): ``<env>[_<field><value>…].npz``.
 
-    The name lists the params fields that differ from the params class's
-    defaults, e.g. ``cancer_noise_std0.1.npz``; the metadata inside is what
-    decides whether the file is reused.
+    The name lists the env's settings and the params fields that differ from
+    their classes' defaults, e.g. ``cancer_noise_std0.1.npz``,
+    ``swarm_targetdispersion.npz``; the metadata inside is what decides
+    whether the file is reused.
     """
     cache_dir = DEFAULT_CACHE_DIR if cache_dir is None else cache_dir
     mine = _params_dict(params)
@@ -292,8 +314,11 @@ def reference_path(env: Any, params: Any, cache_dir: str | None = None) -> str:
         defaults = _params_dict(type(params)())
     except TypeError:  # a params class without defaults: name every field
         defaults = {}
-    parts = [env.name] + [f"{name}{value:g}" if isinstance(value, (int, float)) else f"{name}{value}"
-                          for name, value in mine.items() if defaults.get(name) != value]
+    fmt = lambda name, value: (f"{name}{value:g}"  # noqa: E731
+                               if isinstance(value, (int, float)) and not isinstance(value, bool)
+                               else f"{name}{value}")
+    parts = ([env.name] + [fmt(n, v) for n, v in _env_options(env, changed_only=True).items()]
+             + [fmt(n, v) for n, v in mine.items() if defaults.get(n) != v])
     return os.path.join(cache_dir, "_".join(parts) + ".npz")
 
 
@@ -355,7 +380,8 @@ def reference_policy(env: Any, params: Any, *, cache_dir: str | None = None,
     minute on a 2-core CPU) and written to the cache.
 
     Args:
-      env: ``mountain_car`` or ``cancer`` (the fitness is env-specific).
+      env: ``mountain_car``, ``cancer`` or an env with ``score(outcome, params)``
+        (the swarm: minus its metric).
       params: the env's params (every field keys the cache).
       cache_dir: folder of the cache files; default :data:`DEFAULT_CACHE_DIR`.
       regenerate: search again even if a matching file exists.
@@ -369,9 +395,10 @@ def reference_policy(env: Any, params: Any, *, cache_dir: str | None = None,
         raise ValueError(f"reference_policy: regenerate must be a bool, got {regenerate!r}")
     if not isinstance(search, ReferenceSearch):
         raise ValueError(f"reference_policy: search must be a ReferenceSearch, got {type(search).__name__}")
-    if env.name not in ("mountain_car", "cancer"):
+    if not has_trajectory_score(env):
         raise ValueError(
-            f"reference_policy: no reference fitness for env {env.name!r}; known: 'mountain_car', 'cancer'")
+            f"reference_policy: no reference fitness for env {env.name!r}; known: 'mountain_car', "
+            "'cancer' and any env with a score(outcome, params) method (the swarm)")
     policy = MLPPolicy.for_env(env) if policy is None else policy
     if not regenerate:
         ref = load_reference(env, params, cache_dir=cache_dir, search=search, policy=policy)

@@ -1,4 +1,4 @@
-"""The paper's studies: Fig. 2 (cancer) and Fig. 3 (mountain car).
+"""The paper's studies: Fig. 2 (cancer), Fig. 3 (mountain car), and the swarm.
 
 Each (method, setting) pair is R independent runs driven by
 :func:`april_jax.driver.drive` (one jitted step, checkpointed after each step
@@ -26,8 +26,8 @@ from april_jax.es import ESConfig
 from april_jax.loop import APRILConfig, APRILMethod
 from april_jax.policy import MLPPolicy
 
-__all__ = ["LABELS", "METHODS", "make_method", "run_method", "fig2", "fig3",
-           "NOISE_LEVELS", "SUCCESS"]
+__all__ = ["LABELS", "METHODS", "make_method", "run_method", "fig2", "fig3", "swarm",
+           "NOISE_LEVELS", "SUCCESS", "SWARM_METHODS"]
 
 METHODS = ("april", "irl", "irl-goal", "cmaes", "onebit", "april-utility")
 """Method names of ``april run --method`` and the studies."""
@@ -45,13 +45,25 @@ SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
 """Success: reached the top (steps < 1000); M + W < 0.1 (SPEC §7)."""
 
 
+def success_threshold(env: Any) -> tuple[str, float]:
+    """``(op, value)`` of :data:`SUCCESS` for ``env``; the swarm's by its target
+    (aggregation: spread < 0.3; dispersion: value = −nn distance < −3)."""
+    if env.name == "swarm":
+        from envs.swarm import AGGREGATED, DISPERSED
+
+        return ("<", AGGREGATED) if env.target == "aggregation" else ("<", -DISPERSED)
+    return SUCCESS[env.name]
+
+
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
-                sigma0: float = 0.5, irl_config: Any = None, expert: Any = None) -> Any:
+                sigma0: float = 0.5, irl_config: Any = None, expert: Any = None,
+                capacity: int | None = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
     ``budget`` the self-training (APRIL) and policy-search (IRL) budget,
-    ``expert`` APRIL's jittable expert (default the env's emulated one).
+    ``expert`` APRIL's jittable expert (default the env's emulated one),
+    ``capacity`` the cluster buffer K_max of APRIL and IRL (default 128, SPEC §2).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
@@ -61,11 +73,14 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     es = ESConfig(budget=budget, sigma0=sigma0)
     if name in ("april", "april-utility"):
         crit = "aeus" if name == "april" else "utility"
-        return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit),
+        cap = {} if capacity is None else {"cluster_capacity": capacity}
+        return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit, **cap),
                            expert=expert)
     if name in ("irl", "irl-goal"):
         from april_jax.irl import IRLConfig, IRLMethod
         strong = dict(terminal_feature=True, select="closest") if name == "irl-goal" else {}
+        if capacity is not None:
+            strong["capacity"] = capacity
         cfg = irl_config if irl_config is not None else IRLConfig(es=es, **strong)
         return IRLMethod(env=env, policy=policy, config=cfg)
     if name == "cmaes":
@@ -217,3 +232,225 @@ def fig3(*, runs: int = 101, iterations: int = 40, seed: int = 0,
     _finish(out, "fig3_mountain_car", curves, [("mountain car", curves)],
             "steps to the top of the best policy (1000: never)")
     return curves
+
+
+SWARM_METHODS = ("april", "cmaes", "irl")
+"""The swarm study's default methods (``random`` is always added: the best of
+``i`` random policies the expert was shown, at no extra simulation)."""
+
+SWARM_CAPACITY = 256
+"""The swarm study's cluster buffer K_max (APRIL and IRL): eight robots' pooled
+vectors outgrow SPEC §2's 128 (dispersion overflowed it in 2 of 21 APRIL runs
+and stopped IRL in 40 queries)."""
+
+SWARM_SNAPSHOTS = (1, 10, 20, 40)
+"""Queries after which the paths picture shows APRIL's best policy (run 0)."""
+
+
+def _random_search(env, params, runs: int, points: int, seed: int, pool: int = 1000):
+    """θ ~ N(0, I) policies: the metric of ``pool`` of them, and R random-search
+    curves (the best of the first i of ``points`` random policies, by the expert)."""
+    from april_jax.rollout import rollout_jit
+
+    policy = MLPPolicy.for_env(env)
+    key = jax.random.fold_in(jax.random.key(seed), 7919)
+    thetas = policy.init(key, (pool,))
+    traj = rollout_jit(env, policy, thetas, jax.random.key(seed), params, 1, False, None)
+    metric = np.asarray(env.metric(traj.outcome))[:, 0]
+    extras = {k: np.asarray(v)[:, 0] for k, v in env.report(traj.outcome).items()}
+    pick = np.random.default_rng(seed).integers(0, pool, size=(runs, points))
+    # The expert keeps the better of (best so far, new): the running best by the metric.
+    best = np.minimum.accumulate(metric[pick], axis=1)
+    # Which policy is the best so far, for the other criteria's curves.
+    chosen = np.empty_like(pick)
+    for r in range(runs):
+        cur = pick[r, 0]
+        for t in range(points):
+            if metric[pick[r, t]] < metric[cur]:
+                cur = pick[r, t]
+            chosen[r, t] = cur
+    curve_extras = {k: v[chosen] for k, v in extras.items()}
+    return metric, report.Curve("random policies, best shown", env.target, best, curve_extras)
+
+
+SWARM_LAYOUTS = 32
+"""Random start layouts of the robustness re-evaluation."""
+
+
+def _final_thetas(name: str, state) -> np.ndarray:
+    """(R, n) each run's final policy: the one whose performance is recorded."""
+    if name in ("april", "april-utility"):
+        return np.asarray(jax.vmap(lambda a: a.best_theta)(state.archive))
+    if name in ("irl", "irl-goal"):
+        return np.asarray(state.report_theta)
+    return np.asarray(state.best_theta)
+
+
+def _layout_values(env, params, thetas, seed: int, layouts: int = SWARM_LAYOUTS) -> np.ndarray:
+    """(P,) each policy's metric averaged over ``layouts`` random start layouts."""
+    import envs
+    from april_jax.rollout import rollout_jit
+
+    moved = envs.make("swarm", **{**_swarm_options(env), "random_start": True})[0]
+    policy = MLPPolicy.for_env(moved)
+    traj = rollout_jit(moved, policy, jax.numpy.asarray(thetas, jax.numpy.float32),
+                       jax.random.key(seed + 104729), params, layouts, True, None)
+    return np.asarray(moved.metric(traj.outcome)).mean(axis=1)
+
+
+def _swarm_options(env) -> dict:
+    from april_jax.reference import _env_options
+
+    return _env_options(env)
+
+
+def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int = 21,
+          iterations: int = 40, seed: int = 0, out: str | None = "results/swarm",
+          methods: Sequence[str] = SWARM_METHODS, num_robots: int = 8, budget: int = 200,
+          resume: bool = False, progress: bool | None = None, gif: bool = True,
+          devices: int | None = None, capacity: int = SWARM_CAPACITY) -> dict:
+    """The swarm study (issue 6): APRIL and the baselines on each collective target.
+
+    Returns a dict with the curves, the random-policy metrics per target, the
+    rollout throughput and APRIL's per-iteration wall time per target.
+    """
+    import envs
+    from april_jax.rollout import rollout_jit
+
+    for t in targets:
+        if t not in envs.SWARM_TARGETS:
+            raise ValueError(f"swarm: target must be in {envs.SWARM_TARGETS}, got {t!r}")
+    curves, panels, rows, info = [], [], [], {"random": {}, "april_step_s": {},
+                                               "april_compile_s": {}, "seconds": {}}
+    # Throughput of the batched rollout APRIL's self-training runs: R runs x
+    # (chains x lambda) candidates per generation, all robots, the full horizon.
+    env, params = envs.make("swarm", num_robots=num_robots, target=targets[0])
+    policy = MLPPolicy.for_env(env)
+    es = ESConfig(budget=budget)
+    batch = runs * es.chains * es.per_generation
+    thetas = policy.init(jax.random.key(seed), (batch,))
+    t0 = time.perf_counter()
+    jax.block_until_ready(rollout_jit(env, policy, thetas, jax.random.key(1), params, 1, False, None))
+    compile_s = time.perf_counter() - t0
+    reps, t0 = 3, time.perf_counter()
+    for i in range(reps):
+        jax.block_until_ready(rollout_jit(env, policy, thetas, jax.random.key(2 + i), params, 1,
+                                          False, None))
+    run_s = (time.perf_counter() - t0) / reps
+    steps = batch * env.horizon(params)
+    info["throughput"] = dict(candidates=batch, robots=num_robots, steps=env.horizon(params),
+                              compile_s=compile_s, run_s=run_s, env_steps_per_s=steps / run_s,
+                              robot_steps_per_s=steps * num_robots / run_s)
+    print(f"  swarm rollout: {batch} candidates x {num_robots} robots x {env.horizon(params)} "
+          f"steps in {run_s:.3f} s (compile {compile_s:.1f} s): {steps / run_s / 1e3:.1f}k env "
+          f"steps/s = {steps * num_robots / run_s / 1e6:.2f}M robot-steps/s")
+
+    for target in targets:
+        env, params = envs.make("swarm", num_robots=num_robots, target=target)
+        rand_metric, rand_curve = _random_search(env, params, runs, iterations, seed)
+        info["random"][target] = rand_metric
+        robust = {"random θ ~ N(0, I)": _layout_values(
+            env, params, policy.init(jax.random.key(seed + 3), (100,)), seed)}
+        print(f"  swarm {target}: random policy θ ~ N(0, I): mean {rand_metric.mean():.3f}, "
+              f"median {np.median(rand_metric):.3f}, best of {len(rand_metric)} "
+              f"{rand_metric.min():.3f}")
+        row, snaps = [rand_curve], {}
+        for m in methods:
+            method = make_method(m, env, iterations, budget=budget,
+                                 capacity=None if m == "cmaes" else capacity)
+            ck = None if out is None else os.path.join(out, "checkpoints",
+                                                       f"{m}_swarm_{target}.npz")
+            on_step = None
+            if m == "april":
+                def on_step(done, perf, state, _snaps=snaps):
+                    if done in SWARM_SNAPSHOTS:  # run 0's best policy
+                        _snaps[done] = np.asarray(
+                            jax.vmap(lambda a: a.best_theta)(state.archive)[0])
+            t0 = time.perf_counter()
+            res = drive(method, jax.random.key(seed), params, runs, iterations, checkpoint=ck,
+                        resume=resume, progress=progress, on_step=on_step, devices=devices)
+            sec = time.perf_counter() - t0
+            c = report.Curve(LABELS[m], target, res.value, res.extras, res.health)
+            row.append(c)
+            robust[c.method] = _layout_values(env, params, _final_thetas(m, res.state), seed)
+            info["seconds"][(m, target)] = sec
+            msg = f"  swarm {target} {c.method}: {runs} runs x {iterations} in {sec:.1f} s"
+            if m == "april" and len(res.seconds) > 1:
+                step_s = float(np.median(res.seconds[1:]))
+                info["april_step_s"][target] = step_s
+                info["april_compile_s"][target] = res.seconds[0]
+                msg += (f" (one iteration of all {runs} runs: {step_s:.2f} s; the first, "
+                        f"with compilation, {res.seconds[0]:.1f} s)")
+            print(msg)
+        curves += row
+        info.setdefault("layouts", {})[target] = robust
+        panels.append((f"swarm, {target} ({num_robots} robots)", row))
+        if snaps:
+            from april_jax.swarm_views import value_of
+
+            p = env.paths(policy, policy.init(jax.random.key(seed + 1)), params)
+            pics = [(f"a random θ: {value_of(p, target):.2f}", p)]
+            for q in sorted(snaps):
+                p = env.paths(policy, snaps[q], params)
+                pics.append((f"APRIL, {q} {'query' if q == 1 else 'queries'}: "
+                             f"{value_of(p, target):.2f}", p))
+            rows.append((target, pics))
+            info.setdefault("paths", {})[target] = pics
+
+    print(_swarm_table(curves))
+    print(f"the final policies from {SWARM_LAYOUTS} random start layouts (mean over layouts; "
+          "mean ± standard error over runs / policies (median)):")
+    print("| target | policies | value over random layouts | value on the fixed layout |")
+    print("|---|---|---|---|")
+    for target, robust in info.get("layouts", {}).items():
+        fixed = {c.method: c.value[:, -1] for c in curves if c.setting == target}
+        for name, v in robust.items():
+            se = v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else float("nan")
+            f = fixed.get(name)
+            print(f"| {target} | {name} | {v.mean():.3f} ± {se:.3f} ({np.median(v):.3f}) | "
+                  + (f"{f.mean():.3f} ({np.median(f):.3f})" if f is not None else
+                     f"{info['random'][target].mean():.3f} ({np.median(info['random'][target]):.3f})")
+                  + " |")
+    _print_health(curves)
+    if out is not None and is_writer():
+        path = os.path.join(out, "results.csv")
+        report.write_csv(path, curves)
+        wrote = report.plot_curves(os.path.join(out, "swarm.png"), panels,
+                                   "collective criterion of the best policy (lower is better)")
+        print(f"wrote {path}" + (f" and {os.path.join(out, 'swarm.png')}" if wrote else
+                                 " (install the [plot] extra for the figures)"))
+        if rows:
+            from april_jax import swarm_views
+
+            radius = envs.make("swarm", num_robots=num_robots)[0].radius
+            if swarm_views.plot_paths(os.path.join(out, "swarm_paths.png"), rows, radius):
+                print(f"wrote {os.path.join(out, 'swarm_paths.png')}")
+            if gif:
+                for target, pics in rows:
+                    gif_path = os.path.join(out, f"swarm_{target}.gif")
+                    if swarm_views.write_gif(gif_path, pics[-1][1], radius,
+                                             f"{target}: {pics[-1][0]}"):
+                        print(f"wrote {gif_path}")
+    info["curves"] = curves
+    return info
+
+
+def _swarm_table(curves) -> str:
+    """Mean ± standard error (median) at 5 … 40 queries, and the other criterion."""
+    import math
+
+    points = min(c.points for c in curves)
+    ts = report.checkpoints(points) or [points]
+    lines = ["| target | method | " + " | ".join(f"{t} queries" for t in ts)
+             + " | at the end: spread / nn distance |",
+             "|---|---|" + "---|" * (len(ts) + 1)]
+    for c in curves:
+        cells = []
+        for t in ts:
+            v = c.value[:, t - 1]
+            se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
+            cells.append(f"{v.mean():.3f} ± {se:.3f} ({np.median(v):.3f})")
+        end = "/".join(f"{c.extras[k][:, -1].mean():.2f}" if k in c.extras else "-"
+                       for k in ("spread", "nn_distance"))
+        lines.append(f"| {c.setting} | {c.method} | " + " | ".join(cells) + f" | {end} |")
+    return "\n".join(lines)

@@ -124,6 +124,8 @@ def test_expert_features_and_clusters(short_runs):
         states[-1].clusters, n_dropped=jnp.array([0, 2, 0], jnp.int32)))
     with pytest.raises(RuntimeError, match="capacity"):
         method.check_state(full)
+    # the driver pads a batch with extra runs: their trouble is not the study's
+    assert method.check_state(full, runs=1) is False
     # the expert's own feature vector, recomputed from scratch, is mu_E (deterministic env)
     env = method.env
     traj = rollout_jit(env, method.policy, jnp.asarray(method.reference_theta)[None],

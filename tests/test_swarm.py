@@ -198,3 +198,47 @@ def test_paths_match_the_rollout_outcome():
     final = paths[-1]
     spread = np.mean(np.linalg.norm(final - final.mean(0), axis=-1))
     np.testing.assert_allclose(spread, float(traj.outcome.spread[0, 0]), atol=1e-5)
+
+
+# ------------------------------------------------------------ the study
+
+
+def test_swarm_study_learns_dispersion_and_writes_its_files(tmp_path):
+    """APRIL, from preferences alone, beats random policies on the swarm; the
+    study writes its CSV, curves, paths picture and GIF."""
+    pytest.importorskip("matplotlib")
+    from april_jax import report, studies
+
+    out = tmp_path / "swarm"
+    info = studies.swarm(("dispersion",), runs=2, iterations=6, methods=("april",),
+                         num_robots=4, budget=22, out=str(out), progress=False, devices=1)
+    curves = {c.method: c for c in report.read_csv(str(out / "results.csv"))}
+    assert set(curves) == {"random policies, best shown", "APRIL"}
+    april = curves["APRIL"]
+    assert april.value.shape == (2, 6) and set(april.extras) == {"spread", "nn_distance"}
+    np.testing.assert_allclose(april.value, -april.extras["nn_distance"], rtol=1e-5)
+    # The expert's running best never gets worse, and beats the random median
+    # policy by a wide margin in every run.
+    assert np.all(np.diff(april.value, axis=1) <= 1e-6)
+    random_median = float(np.median(info["random"]["dispersion"]))
+    assert np.all(april.value[:, -1] < 2.0 * random_median), (april.value, random_median)
+    for name in ("swarm.png", "swarm_paths.png", "swarm_dispersion.gif"):
+        assert (out / name).stat().st_size > 1000
+    t = info["throughput"]
+    assert t["robot_steps_per_s"] == pytest.approx(t["env_steps_per_s"] * 4)
+
+
+def test_shipped_references_match_the_current_swarm():
+    """IRL's expert policies ship for both targets; a change of the swarm's
+    defaults that is not matched by a new search must show up here."""
+    from april_jax.reference import load_reference, reference_path
+
+    for target, name in (("aggregation", "swarm.npz"), ("dispersion", "swarm_targetdispersion.npz")):
+        env, params = envs.make("swarm", target=target)
+        assert reference_path(env, params).endswith(name)
+        ref = load_reference(env, params)
+        assert ref is not None, f"the shipped {name} does not match the current swarm settings"
+        assert ref.meta["env_options"]["target"] == target and ref.meta["measured"]["success"] == 1.0
+    env, params = envs.make("swarm", num_robots=5)
+    assert reference_path(env, params).endswith("swarm_num_robots5.npz")
+    assert load_reference(env, params, cache_dir="/nonexistent") is None
