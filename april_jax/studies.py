@@ -298,6 +298,23 @@ def _layout_values(env, params, thetas, seed: int, layouts: int = SWARM_LAYOUTS)
     return np.asarray(moved.metric(traj.outcome)).mean(axis=1)
 
 
+def _print_sensitivity(env, params, policy, theta, recorded: float) -> None:
+    """Run 0's final policy, rolled out four ways: how chaotic the contacts are."""
+    from april_jax.rollout import rollout_jit
+    from april_jax.swarm_views import value_of
+
+    def alone(th):
+        traj = rollout_jit(env, policy, jax.numpy.asarray(th, jax.numpy.float32)[None],
+                           jax.random.key(0), params, 1, False, None)
+        return float(env.metric(traj.outcome)[0, 0])
+
+    nudge = 1e-6 * np.asarray(jax.random.normal(jax.random.key(1), theta.shape))
+    print(f"  swarm {env.target} APRIL run 0's final policy: {recorded:.3f} in the loop's "
+          f"evaluation, {alone(theta):.3f} rolled out alone, {alone(theta + nudge):.3f} with θ "
+          f"moved by 1e-6, {value_of(env.paths(policy, theta, params), env.target):.3f} in "
+          "the unbatched paths scan")
+
+
 def _swarm_options(env) -> dict:
     from april_jax.reference import _env_options
 
@@ -372,7 +389,10 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
             sec = time.perf_counter() - t0
             c = report.Curve(LABELS[m], target, res.value, res.extras, res.health)
             row.append(c)
-            robust[c.method] = _layout_values(env, params, _final_thetas(m, res.state), seed)
+            finals = _final_thetas(m, res.state)
+            robust[c.method] = _layout_values(env, params, finals, seed)
+            if m == "april":
+                _print_sensitivity(env, params, policy, finals[0], float(res.value[0, -1]))
             info["seconds"][(m, target)] = sec
             msg = f"  swarm {target} {c.method}: {runs} runs x {iterations} in {sec:.1f} s"
             if m == "april" and len(res.seconds) > 1:
