@@ -366,6 +366,13 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
         env, params = envs.make("swarm", num_robots=num_robots, target=target)
         rand_metric, rand_curve = _random_search(env, params, runs, iterations, seed)
         info["random"][target] = rand_metric
+        if any(m.startswith("irl") for m in methods):
+            from april_jax.reference import reference_policy, load_reference
+
+            reference_policy(env, params)  # searched once, then read from the cache
+            ref = load_reference(env, params)
+            print(f"  swarm {target}: IRL's reference policy scores "
+                  f"{ref.meta['measured']['value']:.3f}")
         robust = {"random θ ~ N(0, I)": _layout_values(
             env, params, policy.init(jax.random.key(seed + 3), (100,)), seed)}
         print(f"  swarm {target}: random policy θ ~ N(0, I): mean {rand_metric.mean():.3f}, "

@@ -9,10 +9,11 @@ walls). Brax resolves a contact once the discs overlap, with an impulse that
 removes ``contact_erp`` of the overlap per step: two discs meeting head-on at
 top speed overlap by at most one step's approach (about 0.1 at the defaults)
 before they are pushed apart, and a disc squeezed by a whole aggregated swarm
-stays about half a radius inside its neighbours. The physics is brax's ``spring`` pipeline, the fastest of brax's
-pipelines on a CPU (measured on this project's 2-core machine, 8 robots, 64
-candidates x 200 steps: spring about 60k environment steps/s, mjx 3k,
-positional slower still; ``generalized`` about 300x slower than spring).
+stays about half a radius inside its neighbours. The physics is brax's
+``spring`` pipeline, the fastest of brax's pipelines on a CPU (SPEC §5: on a
+2-core CPU, 8 robots, spring ran about 90k environment steps/s, mjx 40k,
+positional 30k, generalized about 250); ``benchmarks/swarm.py`` measures this
+env's own batched rollout.
 
 Every robot runs the *same* policy network on its own local sensors
 (``num_agents = num_robots``: the rollout applies one θ to every robot):
