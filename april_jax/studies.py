@@ -241,7 +241,7 @@ SWARM_METHODS = ("april", "cmaes", "irl")
 SWARM_CAPACITY = 256
 """The swarm study's cluster buffer K_max (APRIL and IRL): eight robots' pooled
 vectors outgrow SPEC §2's 128 (dispersion overflowed it in 2 of 21 APRIL runs
-and stopped IRL in 40 queries)."""
+and stopped IRL within 40 queries)."""
 
 SWARM_SNAPSHOTS = (1, 10, 20, 40)
 """Queries after which the paths picture shows APRIL's best policy (run 0)."""
