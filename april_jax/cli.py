@@ -126,9 +126,9 @@ def _demo(args) -> int:
                 title=f"{args.policies} random policies")
     fig.tight_layout()
     path = os.path.join(args.out, f"demo_{args.env}.png")
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    from april_jax.report import save_figure
+
+    save_figure(fig, path)
     print(f"  wrote {path}")
     return 0
 
@@ -174,8 +174,8 @@ def _run(args) -> int:
                   file=sys.stderr)
             return 2
         params = dataclasses.replace(params, noise_std=args.noise)
-    setting = {"cancer": lambda: f"{params.noise_std:g}",
-               "swarm": lambda: env.target}.get(args.env, lambda: args.env)()
+    setting = (f"{params.noise_std:g}" if args.env == "cancer"
+               else env.target if args.env == "swarm" else args.env)
     _compile_cache()
     curve, seconds = studies.run_method(
         args.method, env, params, setting, runs=args.runs, points=args.iterations,

@@ -45,7 +45,6 @@ import math
 import numbers
 import os
 import sys
-import tempfile
 import time
 from functools import partial
 from typing import Any, Callable, NamedTuple, Protocol, TextIO
@@ -446,16 +445,9 @@ def write_view_png(path: str, query: Query) -> bool:
     fig.suptitle(f"query {query.iteration}/{query.total} — new: {_brief(query.new.outcome)}"
                  f"\nbest: {_brief(query.best.outcome)}", fontsize=9)
     fig.tight_layout()
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-    finally:
-        plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    from april_jax.report import save_figure
+
+    save_figure(fig, path, dpi=100)
     return True
 
 

@@ -266,28 +266,11 @@ def _params_dict(params: Any) -> dict:
     return out
 
 
-def _env_options(env: Any, changed_only: bool = False) -> dict:
-    """The env's own settings (e.g. the swarm's ``target``, ``num_robots``, its
-    physics), JSON-ready; only those that differ from the class defaults with
-    ``changed_only``. ``{}`` for the paper tasks, which have none."""
-    if not dataclasses.is_dataclass(env):
-        return {}
-    from envs import _DESCRIPTION
-
-    out = {}
-    for field in dataclasses.fields(env):
-        if field.name in _DESCRIPTION:
-            continue
-        value = getattr(env, field.name)
-        if changed_only and value == field.default:
-            continue
-        out[field.name] = float(np.float32(value)) if isinstance(value, float) else value
-    return out
-
-
 def _metadata(env: Any, params: Any, policy: MLPPolicy, search: ReferenceSearch) -> dict:
     """What a cached reference must match to be reused (``measured`` excluded)."""
-    options = _env_options(env)
+    import envs
+
+    options = envs.options(env)
     return {
         "format_version": FORMAT_VERSION,
         "env": env.name,
@@ -317,7 +300,9 @@ def reference_path(env: Any, params: Any, cache_dir: str | None = None) -> str:
     fmt = lambda name, value: (f"{name}{value:g}"  # noqa: E731
                                if isinstance(value, (int, float)) and not isinstance(value, bool)
                                else f"{name}{value}")
-    parts = ([env.name] + [fmt(n, v) for n, v in _env_options(env, changed_only=True).items()]
+    import envs
+
+    parts = ([env.name] + [fmt(n, v) for n, v in envs.options(env, changed_only=True).items()]
              + [fmt(n, v) for n, v in mine.items() if defaults.get(n) != v])
     return os.path.join(cache_dir, "_".join(parts) + ".npz")
 

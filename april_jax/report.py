@@ -247,9 +247,23 @@ def plot_curves(path: str, panels: Sequence[tuple[str, Sequence[Curve]]], ylabel
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8, title="dashed: median", title_fontsize=7)
     fig.tight_layout()
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}.png"
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path)
     return True
+
+
+def save_figure(fig, path: str, dpi: int = 110) -> None:
+    """Write a matplotlib figure to ``path`` atomically (temporary file in the
+    same folder + ``os.replace``) and close it."""
+    import matplotlib.pyplot as plt
+
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=dpi)
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.remove(tmp)

@@ -260,15 +260,13 @@ def _random_search(env, params, runs: int, points: int, seed: int, pool: int = 1
     extras = {k: np.asarray(v)[:, 0] for k, v in env.report(traj.outcome).items()}
     pick = np.random.default_rng(seed).integers(0, pool, size=(runs, points))
     # The expert keeps the better of (best so far, new): the running best by the metric.
-    best = np.minimum.accumulate(metric[pick], axis=1)
-    # Which policy is the best so far, for the other criteria's curves.
-    chosen = np.empty_like(pick)
-    for r in range(runs):
-        cur = pick[r, 0]
-        for t in range(points):
-            if metric[pick[r, t]] < metric[cur]:
-                cur = pick[r, t]
-            chosen[r, t] = cur
+    shown = metric[pick]
+    best = np.minimum.accumulate(shown, axis=1)
+    # Which policy is the best so far (the last strict improvement), for the
+    # other criteria's curves.
+    improved = shown < np.concatenate([np.full((runs, 1), np.inf), best[:, :-1]], axis=1)
+    last = np.maximum.accumulate(np.where(improved, np.arange(points), 0), axis=1)
+    chosen = np.take_along_axis(pick, last, axis=1)
     curve_extras = {k: v[chosen] for k, v in extras.items()}
     return metric, report.Curve("random policies, best shown", env.target, best, curve_extras)
 
@@ -287,38 +285,30 @@ def _final_thetas(name: str, state) -> np.ndarray:
 
 
 def _layout_values(env, params, thetas, seed: int, layouts: int = SWARM_LAYOUTS) -> np.ndarray:
-    """(P,) each policy's metric averaged over ``layouts`` random start layouts."""
-    import envs
-    from april_jax.rollout import rollout_jit
+    """(P,) each policy's metric averaged over ``layouts`` random start layouts
+    (the same layouts for every policy)."""
+    from april_jax.evaluate import evaluate
 
-    moved = envs.make("swarm", **{**_swarm_options(env), "random_start": True})[0]
-    policy = MLPPolicy.for_env(moved)
-    traj = rollout_jit(moved, policy, jax.numpy.asarray(thetas, jax.numpy.float32),
-                       jax.random.key(seed + 104729), params, layouts, True, None)
-    return np.asarray(moved.metric(traj.outcome)).mean(axis=1)
+    moved = dataclasses.replace(env, random_start=True)
+    thetas = jax.numpy.asarray(thetas, jax.numpy.float32)
+    return np.asarray(evaluate(moved, MLPPolicy.for_env(moved), thetas,
+                               jax.random.key(seed + 104729), params, layouts).value)
 
 
 def _print_sensitivity(env, params, policy, theta, recorded: float) -> None:
     """Run 0's final policy, rolled out four ways: how chaotic the contacts are."""
-    from april_jax.rollout import rollout_jit
+    from april_jax.evaluate import evaluate
     from april_jax.swarm_views import value_of
 
     def alone(th):
-        traj = rollout_jit(env, policy, jax.numpy.asarray(th, jax.numpy.float32)[None],
-                           jax.random.key(0), params, 1, False, None)
-        return float(env.metric(traj.outcome)[0, 0])
+        th = jax.numpy.asarray(th, jax.numpy.float32)[None]
+        return float(evaluate(env, policy, th, jax.random.key(0), params, 1).value[0])
 
     nudge = 1e-6 * np.asarray(jax.random.normal(jax.random.key(1), theta.shape))
     print(f"  swarm {env.target} APRIL run 0's final policy: {recorded:.3f} in the loop's "
           f"evaluation, {alone(theta):.3f} rolled out alone, {alone(theta + nudge):.3f} with θ "
           f"moved by 1e-6, {value_of(env.paths(policy, theta, params), env.target):.3f} in "
           "the unbatched paths scan")
-
-
-def _swarm_options(env) -> dict:
-    from april_jax.reference import _env_options
-
-    return _env_options(env)
 
 
 def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int = 21,
@@ -384,15 +374,13 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
                                  capacity=None if m == "cmaes" else capacity)
             ck = None if out is None else os.path.join(out, "checkpoints",
                                                        f"{m}_swarm_{target}.npz")
-            on_step = None
-            if m == "april":
-                def on_step(done, perf, state, _snaps=snaps):
-                    if done in SWARM_SNAPSHOTS:  # run 0's best policy
-                        _snaps[done] = np.asarray(
-                            jax.vmap(lambda a: a.best_theta)(state.archive)[0])
+            def snapshot(done, perf, state, _snaps=snaps):
+                if done in SWARM_SNAPSHOTS:  # run 0's best policy
+                    _snaps[done] = _final_thetas("april", state)[0]
             t0 = time.perf_counter()
             res = drive(method, jax.random.key(seed), params, runs, iterations, checkpoint=ck,
-                        resume=resume, progress=progress, on_step=on_step, devices=devices)
+                        resume=resume, progress=progress, devices=devices,
+                        on_step=snapshot if m == "april" else None)
             sec = time.perf_counter() - t0
             c = report.Curve(LABELS[m], target, res.value, res.extras, res.health)
             row.append(c)

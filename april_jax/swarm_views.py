@@ -12,6 +12,8 @@ from typing import Sequence
 
 import numpy as np
 
+from april_jax.report import save_figure
+
 __all__ = ["plot_paths", "value_of", "write_gif"]
 
 
@@ -80,7 +82,7 @@ def plot_paths(path: str, rows: Sequence[tuple[str, Sequence[tuple[str, np.ndarr
     fig.suptitle("robot paths: hollow disc = start, filled = end, + = final centroid",
                  fontsize=9)
     fig.tight_layout()
-    _save(fig, path, plt)
+    save_figure(fig, path)
     return True
 
 
@@ -125,11 +127,3 @@ def write_gif(path: str, paths: np.ndarray, radius: float, title: str = "",
     plt.close(fig)
     os.replace(tmp, path)
     return True
-
-
-def _save(fig, path: str, plt) -> None:
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}.png"
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, path)

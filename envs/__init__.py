@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from envs.base import Environment, StepResult, pytree_dataclass, static_field
 from envs.cancer import Cancer, CancerOutcome, CancerParams, CancerState
 from envs.swarm import TARGETS as SWARM_TARGETS
@@ -65,6 +67,23 @@ _DESCRIPTION = ("name", "obs_dim", "sensorimotor_dim", "action_dim", "default_hi
                 "stochastic")
 
 
+def options(env: Environment, changed_only: bool = False) -> dict:
+    """The ``make`` options of ``env`` (its own settings, e.g. the swarm's
+    ``target``), floats as float32 values; only those that differ from the
+    class defaults with ``changed_only``. ``{}`` for the paper tasks."""
+    if not dataclasses.is_dataclass(env):
+        return {}
+    out = {}
+    for field in dataclasses.fields(env):
+        if field.name in _DESCRIPTION:
+            continue
+        value = getattr(env, field.name)
+        if changed_only and value == field.default:
+            continue
+        out[field.name] = float(np.float32(value)) if isinstance(value, float) else value
+    return out
+
+
 __all__ = [
     "Cancer",
     "CancerOutcome",
@@ -82,6 +101,7 @@ __all__ = [
     "SwarmParams",
     "SwarmState",
     "make",
+    "options",
     "pytree_dataclass",
     "registered",
     "static_field",

@@ -212,14 +212,12 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
 
     def __post_init__(self):
         where = "envs.make('swarm')"
-        if (isinstance(self.num_robots, bool) or not isinstance(self.num_robots, int)
-                or self.num_robots < 2):
-            raise ValueError(f"{where}: num_robots must be an integer >= 2, got {self.num_robots!r}")
+        for name, low in (("num_robots", 2), ("neighbours", 1)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"{where}: {name} must be an integer >= {low}, got {value!r}")
         if self.target not in TARGETS:
             raise ValueError(f"{where}: target must be one of {TARGETS}, got {self.target!r}")
-        if (isinstance(self.neighbours, bool) or not isinstance(self.neighbours, int)
-                or self.neighbours < 1):
-            raise ValueError(f"{where}: neighbours must be an integer >= 1, got {self.neighbours!r}")
         for name in ("radius", "damping", "gear", "timestep", "start_spread", "contact_erp"):
             check_concrete(name, getattr(self, name), minimum=0.0, strict=True, where=where)
         if self.contact_erp > 1.0:
