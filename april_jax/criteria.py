@@ -44,7 +44,8 @@ class AEUSValue(NamedTuple):
 
 def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
          config: ranksvm.SolverConfig = ranksvm.SolverConfig(),
-         chunk: int = 44, method: str = "chunked", dedup: bool = True) -> AEUSValue:
+         chunk: int = 44, method: str = "chunked", dedup: bool = True,
+         warm: str = "archive") -> AEUSValue:
     """AEUS (Eq. (ct)) of candidates against a ranking with at least one vector.
 
     Args:
@@ -72,6 +73,11 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
         way — and equal vectors have equal brackets, so the result is the
         same, computed from about a third of the problems on cancer
         (benchmarks/throughput_loop.py).
+      warm: the pair problems' warm start (static, :data:`ranksvm.WARM_STARTS`):
+        ``"archive"`` (FISTA from the archive's solution) or ``"path"`` (the
+        active-set path from it, then FISTA only where the path's point fails
+        the gap test; 5–10x faster on Fig. 1's pools). Same values up to the
+        tolerance.
     Returns:
       :class:`AEUSValue`; ``value`` has the candidates' leading shape.
 
@@ -82,6 +88,8 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
         raise ValueError(f"aeus: chunk must be an integer >= 1, got {chunk!r}")
     if method not in ("chunked", "queue"):
         raise ValueError(f"aeus: method must be 'chunked' or 'queue', got {method!r}")
+    if warm not in ranksvm.WARM_STARTS:
+        raise ValueError(f"aeus: warm must be one of {ranksvm.WARM_STARTS}, got {warm!r}")
     dim = candidates.shape[-1]
     rows = ranking.rows(dim)
     u_best = ranking.best_vector(dim)
@@ -92,7 +100,7 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
         else:
             group, distinct, count = None, flat, flat.shape[0]
         pair = ranksvm.solve_pairs(rows, ranking.mask, ranking.alpha,
-                                   distinct - u_best[None, :], C, config=config, count=count)
+                                   distinct - u_best[None, :], C, config=config, count=count, warm=warm)
         per = jnp.sum(pair.plus.w * distinct, axis=-1) / pair.plus.objective \
             + (pair.minus.w @ u_best) / pair.minus.objective
         ok = pair.plus.converged & pair.minus.converged
@@ -109,7 +117,7 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
 
     def bracket(u):
         pair = ranksvm.solve_pair(rows, ranking.mask, ranking.alpha, u - u_best, C,
-                                  config=config)
+                                  config=config, warm=warm)
         value = (pair.plus.w @ u) / pair.plus.objective \
             + (pair.minus.w @ u_best) / pair.minus.objective
         return value, pair.plus.converged & pair.minus.converged

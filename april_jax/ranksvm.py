@@ -73,6 +73,7 @@ __all__ = [
     "PairSolution",
     "Solution",
     "SolverConfig",
+    "WARM_STARTS",
     "gram",
     "lipschitz_bound",
     "primal_objective",
@@ -115,6 +116,16 @@ class SolverConfig:
       precondition: one of :data:`PRECONDITIONERS`.
       patience: give up (``converged=False``) when the relative gap has not
         halved for this many steps — it sits at the working precision's floor.
+      path_steps: cap on the active-set path's steps (``warm="path"`` of
+        :func:`solve_pair` / :func:`solve_pairs`); FISTA goes on from where
+        it stops.
+      path_tolerance: the path's thresholds, relative: a multiplier within
+        ``path_tolerance·C`` of a bound is at the bound, and the new row
+        counts as lying in the free rows' span when its projection off them
+        has a squared norm below ``path_tolerance·‖d‖²``.
+      path_free: the path's free-set slots (at most ``min(t, D)`` are used:
+        independent free rows cannot outnumber the dimension); the path stops
+        when a row would need one more.
     """
 
     max_iter: int = 20_000
@@ -123,14 +134,20 @@ class SolverConfig:
     restart: str = "gradient"
     precondition: str = "jacobi"
     patience: int = 4_000
+    path_steps: int = 64
+    path_tolerance: float = 1e-5
+    path_free: int = 32
 
     def __post_init__(self):
-        for name in ("max_iter", "check_every", "lipschitz_steps", "patience"):
+        for name in ("max_iter", "check_every", "lipschitz_steps", "patience", "path_steps", "path_free"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"SolverConfig.{name} must be an int >= 1, got {value!r}")
         if self.restart not in RESTARTS:
             raise ValueError(f"SolverConfig.restart must be one of {RESTARTS}, got {self.restart!r}")
+        tol = self.path_tolerance
+        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0.0 < tol < 0.5:
+            raise ValueError(f"SolverConfig.path_tolerance must be a number in (0, 0.5), got {tol!r}")
         if self.precondition not in PRECONDITIONERS:
             raise ValueError(
                 f"SolverConfig.precondition must be one of {PRECONDITIONERS}, got {self.precondition!r}"
@@ -631,6 +648,7 @@ class _Archive(NamedTuple):
 
     rows: Array  # (t, D), masked rows zeroed
     real: Array  # (t,)
+    q: Array  # (t, t) the Gram matrix, masked rows and columns zero
     q_scaled: Array  # (t, t)
     scale: Array  # (t,)
     lipschitz: Array  # ()
@@ -649,7 +667,7 @@ def _archive(archive_diffs, archive_mask, alpha_archive, archive_gram, dtype, co
     lipschitz = lipschitz_bound(q_scaled, config.lipschitz_steps)
     t = rows.shape[0]
     alpha = jnp.zeros(t, dtype) if alpha_archive is None else jnp.where(real, alpha_archive, 0).astype(dtype)
-    return _Archive(rows, real, q_scaled, scale, lipschitz, alpha)
+    return _Archive(rows, real, q, q_scaled, scale, lipschitz, alpha)
 
 
 def _pair_problem(a: _Archive, cross, sq, sign, C, tol, atol, config):
@@ -670,6 +688,180 @@ def _pair_problem(a: _Archive, cross, sq, sign, C, tol, atol, config):
     scale = jnp.concatenate([a.scale, s_new])
     p = _make_problem(q, scale, a.lipschitz + sq_scaled, real, C, tol, atol)
     return p, jnp.concatenate([a.alpha, jnp.zeros((1,), dtype)])
+
+
+# --------------------------------------------------------------------------- #
+# The active-set path: an exact warm start for the AEUS pair.
+# --------------------------------------------------------------------------- #
+
+#: Warm starts of the pair problems (``warm=``): the archive's own solution
+#: with the new multiplier at 0, or the end of the active-set path from it.
+WARM_STARTS = ("archive", "path")
+
+
+class _PathArchive(NamedTuple):
+    """The archive's solution as an active set, shared by every pair problem.
+
+    The free rows (``0 < α < C``, margin 1) that are linearly independent sit in
+    ``f`` slots with the inverse of their Gram matrix; free rows in their span
+    (duplicates, chains of differences) are *held*: their multipliers stay as
+    they are along the path."""
+
+    alpha: Array  # (t,) α_A, re-solved on its free set when that lowers the gap
+    margins: Array  # (t,) Qα
+    upper: Array  # (t,) bool, α = C
+    held: Array  # (t,) bool, free but dependent on the slotted rows
+    slot_row: Array  # (f,) int32 row in each slot, t = empty
+    inverse: Array  # (f, f) (Q_FF)⁻¹ over the occupied slots, 0 elsewhere
+    usable: Array  # () bool: the active set reproduced the solution; else no path
+
+
+def _free_slots(q, rows_in_slots, f):
+    """Rows, gathered Gram entries and a mask for the occupied slots."""
+    t = q.shape[0]
+    occupied = rows_in_slots < t
+    return occupied, jnp.clip(rows_in_slots, 0, t - 1)
+
+
+def _margin_target(magnitude):
+    """The margin the archive's free rows are re-solved to: 1 plus one rounding
+    of the sum ``Σ_j |Q_ij α_j|`` that computes it. Aimed at exactly 1, half
+    the free margins land just below it, where each costs ``(C − α_i)·(1 − m_i)``
+    in the gap — enough, at C = 100 in float32, to fail a 5e-5 relative test at
+    the optimum; just above 1 each costs only ``α_i·(m_i − 1)``."""
+    return 1.0 + jnp.finfo(magnitude.dtype).eps * magnitude
+
+
+def _path_archive(a: _Archive, C, tol, config: SolverConfig) -> _PathArchive:
+    """Read the archive's active set off its (approximate) solution and re-solve
+    its free multipliers exactly, ``Q_FF α_F = 1 − Q_F,rest α_rest``."""
+    q, real, alpha = a.q, a.real, a.alpha
+    t = q.shape[0]
+    f = min(t, a.rows.shape[1], config.path_free)
+    tau = config.path_tolerance * C
+    candidate = real & (alpha > tau) & (alpha < C - tau)
+    upper = real & (alpha >= C - tau)
+
+    def take(j, s):
+        # Greedy: slot row j if it is independent of the rows slotted so far
+        # (its Schur complement σ is not negligible); one rank-one update.
+        slot_row, inv, used = s
+        occupied, rows = _free_slots(q, slot_row, f)
+        b = jnp.where(occupied, q[j, rows], 0.0)
+        mb = inv @ b
+        sigma = q[j, j] - jnp.vdot(b, mb)
+        ok = candidate[j] & (used < f) & (sigma > config.path_tolerance * q[j, j]) & (q[j, j] > 0)
+        u = mb - jax.nn.one_hot(used, f, dtype=q.dtype)
+        inv = inv + jnp.where(ok, 1.0 / jnp.where(ok, sigma, 1.0), 0.0) * jnp.outer(u, u)
+        slot_row = jnp.where(ok, slot_row.at[jnp.minimum(used, f - 1)].set(j), slot_row)
+        return slot_row, inv, used + ok.astype(jnp.int32)
+
+    slot_row, inverse, _ = jax.lax.fori_loop(
+        0, t, take, (jnp.full((f,), t, jnp.int32), jnp.zeros((f, f), q.dtype), jnp.zeros((), jnp.int32)))
+    occupied, rows = _free_slots(q, slot_row, f)
+    free = jnp.zeros(t, bool).at[slot_row].set(True, mode="drop")
+    held = candidate & ~free
+    rest = jnp.where(upper, C, jnp.where(held, alpha, 0.0)).astype(q.dtype)
+    target = _margin_target(jnp.abs(q[rows]) @ jnp.abs(alpha))
+    rhs = jnp.where(occupied, target - q[rows] @ rest, 0.0)
+    solved = jnp.clip(rest.at[slot_row].set(inverse @ rhs, mode="drop"), 0.0, C)
+    _, _, gap_given = _summary(alpha, q @ alpha, C, real)
+    primal, _, gap_solved = _summary(solved, q @ solved, C, real)
+    # Usable when it is as good as the given solution or passes the tolerance
+    # itself (an accurate given solution may beat it by rounding).
+    usable = jnp.all(jnp.isfinite(solved)) & (gap_solved <= jnp.maximum(gap_given, tol * primal))
+    alpha = jnp.where(usable, solved, alpha)
+    return _PathArchive(alpha, q @ alpha, upper, held, slot_row, inverse, usable)
+
+
+def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: SolverConfig):
+    """The dual solution of the archive plus the row ``h = sign·d``, by following
+    its multiplier ``β`` up from 0 (incremental SVM, Cauwenberghs & Poggio 2001).
+
+    With the free set ``F`` fixed, raising ``β`` moves ``α_F`` by ``−z dβ``,
+    ``z = Q_FF⁻¹ D_F h``, ``w`` by ``v dβ`` (``v = h − D_Fᵀz``, ``h`` projected off
+    the free rows) and the other margins by ``(D h − Qz) dβ``; the new row's
+    margin rises at ``hᵀv = ‖v‖²``. Each step goes to the first event — a free
+    ``α_i`` reaches 0 or C (it leaves ``F``), a bound row's margin reaches 1 (it
+    joins), the new margin reaches 1 or ``β`` reaches C (the end) — and updates
+    ``Q_FF⁻¹`` by one rank-one term: ``O(t·f + f²)`` per step, ``f`` the free
+    slots. A few steps (5–30 on Fig. 1's problems) replace hundreds of FISTA
+    steps; the caller's FISTA then certifies the point by its duality gap, so
+    rounding, a full set of slots or a degenerate step costs iterations, never
+    accuracy. Returns the ``(t + 1,)`` start (the archive's solution with
+    ``β = 0`` when the path is not usable or ends non-finite) and its steps.
+    """
+    dtype = a.q.dtype
+    q, real = a.q, a.real
+    t, f = q.shape[0], pa.slot_row.shape[0]
+    k = sign * cross  # D_A h
+    big = jnp.asarray(jnp.inf, dtype)
+    mh0 = jnp.vdot(k, pa.alpha)  # hᵀw_A
+    zero = jnp.zeros((), dtype)
+
+    def safe_div(num, den, where):
+        return jnp.where(where, num / jnp.where(where, den, 1.0), big)
+
+    def body(s):
+        alpha, beta, slot_row, inv, upper, held, m, mh, n, _ = s
+        occupied, rows = _free_slots(q, slot_row, f)
+        free = jnp.zeros(t, bool).at[slot_row].set(True, mode="drop")
+        ks = jnp.where(occupied, k[rows], 0.0)
+        z = inv @ ks  # (f,), 0 on empty slots
+        dm = jnp.where(free, 0.0, k - q[:, rows] @ z)
+        dmh = sq - jnp.vdot(ks, z)
+        alpha_s = alpha[rows]
+        d_done = safe_div(1.0 - mh, dmh, dmh > config.path_tolerance * sq)
+        d_cap = C - beta
+        d_leave = jnp.minimum(safe_div(alpha_s, z, occupied & (z > 0)),
+                              safe_div(C - alpha_s, -z, occupied & (z < 0)))
+        held = held & ~free
+        lower = real & ~free & ~upper & ~held
+        # A held row is free (0 < α < C, margin 1) but was in the slotted rows'
+        # span; once its margin would move (a row it depended on left), it
+        # takes a slot at once.
+        moving = jnp.abs(dm) > jnp.sqrt(config.path_tolerance * jnp.diagonal(q) * sq)
+        d_join = jnp.minimum(safe_div(jnp.maximum(m - 1.0, 0.0), -dm, lower & (dm < 0)),
+                             safe_div(jnp.maximum(1.0 - m, 0.0), dm, upper & (dm > 0)))
+        d_join = jnp.where(held & moving, 0.0, d_join)
+        s_out, i_in = jnp.argmin(d_leave), jnp.argmin(d_join)
+        d_out, d_in = jnp.maximum(d_leave[s_out], 0.0), jnp.maximum(d_join[i_in], 0.0)
+        d_end = jnp.minimum(d_done, d_cap)
+        delta = jnp.minimum(jnp.minimum(d_out, d_in), d_end)
+        leave = (d_out < d_end) & (d_out <= d_in)
+        join = (d_in < d_end) & ~leave
+        alpha = alpha.at[slot_row].add(-delta * z, mode="drop")
+        beta, m, mh = beta + delta, m + delta * dm, mh + delta * dmh
+        # A slotted row leaves (to 0 or C), or a bound row takes an empty slot:
+        # one rank-one update of Q_FF⁻¹ either way.
+        i_out, to_upper = slot_row[s_out], z[s_out] < 0
+        empty = jnp.argmax(slot_row >= t)
+        b = jnp.where(occupied, q[i_in, rows], 0.0)
+        mb = inv @ b
+        sigma = q[i_in, i_in] - jnp.vdot(b, mb)
+        join_ok = join & (slot_row[empty] >= t) & (sigma > config.path_tolerance * q[i_in, i_in])
+        u = jnp.where(leave, inv[:, s_out], mb - jax.nn.one_hot(empty, f, dtype=dtype))
+        c = jnp.where(leave, -1.0 / jnp.where(leave, inv[s_out, s_out], 1.0),
+                      jnp.where(join_ok, 1.0 / jnp.where(join_ok, sigma, 1.0), 0.0))
+        inv = inv + c * jnp.outer(u, u)
+        slot_row = jnp.where(leave, slot_row.at[s_out].set(t),
+                             jnp.where(join_ok, slot_row.at[empty].set(i_in), slot_row))
+        kept = slot_row < t
+        inv = jnp.where(kept[:, None] & kept[None, :], inv, 0.0)
+        alpha = jnp.where(leave, alpha.at[i_out].set(jnp.where(to_upper, C, 0.0)), alpha)
+        upper = jnp.where(leave, upper.at[i_out].set(to_upper), jnp.where(join_ok, upper.at[i_in].set(False), upper))
+        beta = jnp.where(~leave & ~join & (d_cap <= d_done), C, beta)
+        n = n + 1
+        running = (leave | join_ok) & (n < config.path_steps) & jnp.isfinite(delta)
+        return alpha, beta, slot_row, inv, upper, held, m, mh, n, running
+
+    init = (pa.alpha, zero, pa.slot_row, pa.inverse, pa.upper, pa.held, pa.margins, mh0, jnp.zeros((), jnp.int32),
+            pa.usable & (mh0 < 1.0))
+    alpha, beta, *_, n, _ = jax.lax.while_loop(lambda s: s[-1], body, init)
+
+    start = jnp.concatenate([alpha, beta[None]])
+    fallback = jnp.concatenate([pa.alpha, zero[None]])
+    return jnp.where(jnp.all(jnp.isfinite(start)), jnp.clip(start, 0.0, C), fallback), n
 
 
 def _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config):
@@ -695,6 +887,7 @@ def solve_pair(
     tol=DEFAULT_TOL,
     atol=0.0,
     config: SolverConfig = SolverConfig(),
+    warm: str = "archive",
 ) -> PairSolution:
     """The AEUS pair: the archive's problem plus ``+d`` and, separately, ``−d``.
 
@@ -721,21 +914,33 @@ def solve_pair(
       archive_gram: optional precomputed ``(t, t)`` Gram matrix of the archive rows
         (e.g. kept by the archive); computed here otherwise.
       tol, atol, config: see :func:`solve_gram`.
+      warm: static, one of :data:`WARM_STARTS`. ``"archive"`` starts FISTA at
+        ``(α_A, 0)``; ``"path"`` first follows the active-set path from the
+        archive's solution to the pair problem's (exact up to rounding, a few
+        ``O(t²)`` steps each) and starts FISTA there, which then usually
+        stops at its first gap test. Same results up to the tolerance.
 
     Returns:
       A :class:`PairSolution`; each part has ``w`` ``(D,)`` and ``alpha``
-      ``(t + 1,)`` (the new row last).
+      ``(t + 1,)`` (the new row last). ``iterations`` counts FISTA steps only.
     """
     _, dim = _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config)
     if np.shape(new_diff) != (dim,):
         raise ValueError(
             f"new_diff must have shape ({dim},) to match archive_diffs, got {np.shape(new_diff)}"
         )
-    return _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config)
+    _check_warm(warm)
+    return _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config,
+                       warm)
 
 
-@functools.partial(jax.jit, static_argnums=8)
-def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config):
+def _check_warm(warm) -> None:
+    if warm not in WARM_STARTS:
+        raise ValueError(f"warm must be one of {WARM_STARTS}, got {warm!r}")
+
+
+@functools.partial(jax.jit, static_argnums=(8, 9))
+def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config, warm):
     archive_diffs = jnp.asarray(archive_diffs)
     new_diff = jnp.asarray(new_diff)
     dtype = jnp.promote_types(_float_dtype(archive_diffs), _float_dtype(new_diff))
@@ -743,9 +948,12 @@ def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive
     C, tol, atol = _leaves(dtype, C, tol, atol)
     d = new_diff.astype(dtype)
     cross, sq = a.rows @ d, jnp.vdot(d, d)
+    pa = _path_archive(a, C, tol, config) if warm == "path" else None
 
     def one_direction(sign):
         p, start = _pair_problem(a, cross, sq, sign, C, tol, atol, config)
+        if pa is not None:
+            start, _ = _path_start(a, pa, cross, sq, sign, C, config)
         alpha, q_alpha, k, done = _iterate(p, start, config)
         w = alpha[:-1] @ a.rows + (sign * alpha[-1]) * d
         return _record(w, alpha, q_alpha, C, p.real, k, done)
@@ -761,6 +969,38 @@ def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive
 # --------------------------------------------------------------------------- #
 # Many problems per call (a work queue over slots).
 # --------------------------------------------------------------------------- #
+
+
+def _path_pairs(a: _Archive, cross, sq, solved, real, C, tol, atol, config, slots, refill):
+    """The ``2n`` pair problems (plus rows, then minus rows) by the active-set
+    path; the starts that fail the gap test go through the FISTA queue.
+    Returns the batched ``(α, Qα, FISTA steps, converged)``."""
+    n, t = cross.shape
+    signs = jnp.repeat(jnp.array([1.0, -1.0], cross.dtype), n)
+    cross2, sq2 = jnp.concatenate([cross, cross]), jnp.concatenate([sq, sq])
+    pa = _path_archive(a, C, tol, config)
+    starts = jax.lax.map(lambda x: _path_start(a, pa, *x, C, config)[0], (cross2, sq2, signs),
+                         batch_size=min(slots, 2 * n))  # (2n, t + 1), vmapped in chunks
+    # Qα of every start: the archive rows' margins, then the new row's.
+    k2 = signs[:, None] * cross2
+    q_alpha = jnp.concatenate([starts[:, :t] @ a.q + starts[:, t:] * k2,
+                               (jnp.sum(k2 * starts[:, :t], axis=1) + sq2 * starts[:, t])[:, None]], axis=1)
+    primal, _, gap = jax.vmap(lambda al, qa: _summary(al, qa, C, real))(starts, q_alpha)
+    passed = gap <= tol * jnp.abs(primal) + atol
+    todo = solved & ~passed
+    order = jnp.argsort(~todo, stable=True).astype(jnp.int32)  # the problems left, first
+
+    def load(j):
+        idx = order[j]
+        p, _ = jax.vmap(lambda c, s, g: _pair_problem(a, c, s, g, C, tol, atol, config))(
+            cross2[idx], sq2[idx], signs[idx])
+        return p, starts[idx]
+
+    left = _queue(load, 2 * n, config, slots, refill, jnp.sum(todo, dtype=jnp.int32))
+    back = jnp.argsort(order)
+    alpha, qa, k, done = (x[back] for x in left)
+    return (jnp.where(todo[:, None], alpha, starts), jnp.where(todo[:, None], qa, q_alpha),
+            jnp.where(todo, k, 0), jnp.where(todo, done, passed))
 
 
 def _check_queue(slots, refill) -> None:
@@ -783,6 +1023,7 @@ def solve_pairs(
     slots: int = 64,
     refill: int = 16,
     count: Array | int | None = None,
+    warm: str = "archive",
 ) -> PairSolution:
     """:func:`solve_pair` for ``n`` candidate rows at once, through a work queue.
 
@@ -814,6 +1055,9 @@ def solve_pairs(
         ``0 … count−1`` are solved, the others' results are meaningless
         (zero iterations, ``converged=False``). Lets a caller compact the
         distinct rows of a batch to the front and solve only those.
+      warm: static, as in :func:`solve_pair`; with ``"path"`` the paths of all
+        ``2n`` problems run first (vmapped in chunks of ``slots``) and the
+        queue then iterates only those their gap test does not pass.
 
     Returns:
       A :class:`PairSolution` whose fields have a leading ``n`` axis.
@@ -823,15 +1067,16 @@ def solve_pairs(
     if len(shape) != 2 or shape[1] != dim or shape[0] < 1:
         raise ValueError(f"new_diffs must have shape (n, {dim}) with n >= 1, got {shape}")
     _check_queue(slots, refill)
+    _check_warm(warm)
     if count is None:
         count = shape[0]
     return _solve_pairs(archive_diffs, archive_mask, alpha_archive, new_diffs, C, archive_gram, tol, atol,
-                        config, slots, refill, count)
+                        config, slots, refill, count, warm)
 
 
-@functools.partial(jax.jit, static_argnums=(8, 9, 10))
+@functools.partial(jax.jit, static_argnums=(8, 9, 10, 12))
 def _solve_pairs(archive_diffs, archive_mask, alpha_archive, new_diffs, C, archive_gram, tol, atol,
-                 config, slots, refill, count):
+                 config, slots, refill, count, warm):
     archive_diffs = jnp.asarray(archive_diffs)
     new_diffs = jnp.asarray(new_diffs)
     dtype = jnp.promote_types(_float_dtype(archive_diffs), _float_dtype(new_diffs))
@@ -844,20 +1089,23 @@ def _solve_pairs(archive_diffs, archive_mask, alpha_archive, new_diffs, C, archi
     signs = jnp.array([1.0, -1.0], dtype)
 
     m = jnp.clip(jnp.asarray(count, jnp.int32), 1, n)
-
-    def load(idx):
-        # problems 0..m-1: plus of rows 0..m-1, m..2m-1: their minus (m = count)
-        cand, sign = idx % m, signs[jnp.minimum(idx // m, 1)]
-        return jax.vmap(lambda c, s, g: _pair_problem(a, c, s, g, C, tol, atol, config))(
-            cross[cand], sq[cand], sign
-        )
-
-    alpha, q_alpha, k, done = _queue(load, 2 * n, config, slots, refill, 2 * m)
-    # Back to the (plus rows 0..n-1, minus rows 0..n-1) layout.
     rows = jnp.arange(n, dtype=jnp.int32)
-    order = jnp.concatenate([rows, jnp.minimum(rows + m, 2 * n - 1)])
-    alpha, q_alpha, k, done = alpha[order], q_alpha[order], k[order], done[order]
     solved = jnp.concatenate([rows < m, rows < m])
+    real = jnp.concatenate([a.real, jnp.ones((1,), bool)])
+    if warm == "path":
+        alpha, q_alpha, k, done = _path_pairs(a, cross, sq, solved, real, C, tol, atol, config, slots, refill)
+    else:
+        def load(idx):
+            # problems 0..m-1: plus of rows 0..m-1, m..2m-1: their minus (m = count)
+            cand, sign = idx % m, signs[jnp.minimum(idx // m, 1)]
+            return jax.vmap(lambda c, s, g: _pair_problem(a, c, s, g, C, tol, atol, config))(
+                cross[cand], sq[cand], sign
+            )
+
+        alpha, q_alpha, k, done = _queue(load, 2 * n, config, slots, refill, 2 * m)
+        # Back to the (plus rows 0..n-1, minus rows 0..n-1) layout.
+        order = jnp.concatenate([rows, jnp.minimum(rows + m, 2 * n - 1)])
+        alpha, q_alpha, k, done = alpha[order], q_alpha[order], k[order], done[order]
     k, done = jnp.where(solved, k, 0), done & solved
     sign = jnp.repeat(signs, n)
     w = alpha[:, :-1] @ a.rows + (sign * alpha[:, -1])[:, None] * jnp.concatenate([d, d])

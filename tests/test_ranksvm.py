@@ -533,3 +533,89 @@ def test_invalid_arguments_raise_value_error(call, match):
 def test_invalid_config_raises_value_error(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ranksvm.SolverConfig(**kwargs)
+
+
+# --------------------------------------------------------------------------- #
+# The active-set path (warm="path").
+# --------------------------------------------------------------------------- #
+
+
+def _l1_pool(rng, n, dim):
+    """Fig. 1's pool: points uniform on the L1 unit sphere."""
+    s = rng.laplace(size=(n, dim))
+    return s / np.abs(s).sum(1, keepdims=True)
+
+
+def _active_archive(rng, dim, t, capacity, duplicate=False, contradict=False):
+    """An archive built as Fig. 1 builds it: each new point against the best so far."""
+    w_star = rng.standard_normal(dim)
+    pool = _l1_pool(rng, 400, dim)
+    best, rows = 0, []
+    for i in rng.permutation(np.arange(1, 400))[:t]:
+        wins = pool[i] @ w_star > pool[best] @ w_star
+        rows.append(pool[i] - pool[best] if wins else pool[best] - pool[i])
+        best = i if wins else best
+    rows = np.array(rows)
+    if duplicate:
+        rows[-1] = rows[0]  # the same constraint twice
+    if contradict:
+        rows[-2] = -rows[1]  # a ≻ b and b ≻ a
+    archive, mask = pad(rows, capacity, dim, rng=rng, garbage=np.nan)
+    return archive, mask, pool, pool[best]
+
+
+@pytest.mark.parametrize("dim,t,duplicate,contradict", [
+    (10, 6, False, False), (10, 40, False, False), (50, 30, False, False), (20, 25, True, True),
+])
+def test_path_warm_start_matches_the_reference(dim, t, duplicate, contradict):
+    """warm="path" gives the augmented problems' optimum (cvxpy), converged, and
+    the same values as the FISTA warm start; it needs far fewer FISTA steps."""
+    rng = np.random.default_rng(100 + dim + t)
+    archive, amask, pool, u_best = _active_archive(rng, dim, t, t + 3, duplicate, contradict)
+    arch = ranksvm.solve(archive, amask)
+    cands = pool[rng.choice(len(pool), 40, replace=False)]
+    cands[0] = u_best  # d = 0: the new constraint's hinge is constant, β = C
+    new = jnp.asarray(cands - u_best, jnp.float32)
+    path = ranksvm.solve_pairs(archive, amask, arch.alpha, new, warm="path")
+    fista = ranksvm.solve_pairs(archive, amask, arch.alpha, new)
+    real_rows = np.asarray(archive)[np.asarray(amask)]
+    for part, sign in (("plus", 1.0), ("minus", -1.0)):
+        p, f = getattr(path, part), getattr(fista, part)
+        assert np.all(np.asarray(p.converged))
+        np.testing.assert_allclose(np.asarray(p.objective), np.asarray(f.objective), rtol=2 * REL_ERR)
+        for i in (0, 1, 2, 3):  # against the independent solver
+            aug = np.concatenate([real_rows, sign * np.asarray(new[i])[None]])
+            f_ref, w_ref = reference(aug)
+            sol = jax.tree_util.tree_map(lambda x: x[i], p)
+            assert rel_err(sol.objective, f_ref) <= REL_ERR, (part, i)
+            full = jnp.concatenate([jnp.where(amask[:, None], archive, 0.0), sign * new[i][None]])
+            assert_kkt(sol, full, jnp.concatenate([amask, jnp.ones(1, bool)]), w_ref)
+    steps_path = int(path.plus.iterations.sum() + path.minus.iterations.sum())
+    steps_fista = int(fista.plus.iterations.sum() + fista.minus.iterations.sum())
+    assert steps_path < 0.2 * steps_fista, (steps_path, steps_fista)
+
+
+def test_path_warm_start_single_pair_and_fallbacks():
+    """solve_pair(warm="path") equals solve_pairs's; a cold archive (alpha None)
+    and a path capped at one step still converge to the optimum."""
+    rng = np.random.default_rng(7)
+    archive, amask, pool, u_best = _active_archive(rng, 20, 15, 16)
+    arch = ranksvm.solve(archive, amask)
+    new = jnp.asarray(pool[:6] - u_best, jnp.float32)
+    many = ranksvm.solve_pairs(archive, amask, arch.alpha, new, warm="path")
+    one = jax.vmap(lambda d: ranksvm.solve_pair(archive, amask, arch.alpha, d, warm="path"))(new)
+    short = ranksvm.solve_pairs(archive, amask, arch.alpha, new, warm="path",
+                                config=ranksvm.SolverConfig(path_steps=1, path_free=2))
+    cold = ranksvm.solve_pairs(archive, amask, None, new, warm="path")
+    for part in ("plus", "minus"):
+        ref = np.asarray(getattr(many, part).objective)
+        for other in (one, short, cold):
+            o = getattr(other, part)
+            assert np.all(np.asarray(o.converged))
+            np.testing.assert_allclose(np.asarray(o.objective), ref, rtol=2 * REL_ERR)
+    with pytest.raises(ValueError, match="warm"):
+        ranksvm.solve_pairs(archive, amask, arch.alpha, new, warm="exact")
+    with pytest.raises(ValueError, match="path_free"):
+        ranksvm.SolverConfig(path_free=0)
+    with pytest.raises(ValueError, match="path_tolerance"):
+        ranksvm.SolverConfig(path_tolerance=0.7)
