@@ -774,6 +774,114 @@ def _path_archive(a: _Archive, C, tol, config: SolverConfig) -> _PathArchive:
     return _PathArchive(alpha, q @ alpha, upper, held, slot_row, inverse, usable)
 
 
+class _PathState(NamedTuple):
+    """One pair problem on its path: the new row ``h`` and the active set."""
+
+    k: Array  # (t,) D_A h
+    sq: Array  # () ‖h‖²
+    threshold: Array  # (t,) a held row's margin moves when |dm| exceeds this
+    alpha: Array  # (t,)
+    beta: Array  # () the new row's multiplier
+    slot_row: Array  # (f,) int32, t = empty
+    free: Array  # (t,) bool, slotted
+    qf: Array  # (f, t) the slotted rows' rows of Q (0 for empty slots)
+    inv: Array  # (f, f) (Q_FF)⁻¹
+    upper: Array  # (t,) bool
+    held: Array  # (t,) bool
+    m: Array  # (t,) the archive rows' margins
+    mh: Array  # () the new row's margin
+    n: Array  # () int32 steps
+    running: Array  # () bool
+
+
+def _path_init(a: _Archive, pa: _PathArchive, k, sq, config: SolverConfig) -> _PathState:
+    """The path's start for the new row with ``k = D_A h``: the archive's active set, β = 0."""
+    t = a.q.shape[0]
+    mh0 = jnp.vdot(k, pa.alpha)  # hᵀw_A: the archive's solution already meets h when ≥ 1
+    free = jnp.zeros(t, bool).at[pa.slot_row].set(True, mode="drop")
+    qf = jnp.where((pa.slot_row < t)[:, None], a.q[jnp.minimum(pa.slot_row, t - 1)], 0.0)
+    return _PathState(
+        k=k, sq=sq, threshold=jnp.sqrt(config.path_tolerance * jnp.diagonal(a.q) * sq),
+        alpha=pa.alpha, beta=jnp.zeros((), a.q.dtype), slot_row=pa.slot_row, free=free, qf=qf,
+        inv=pa.inverse, upper=pa.upper, held=pa.held, m=pa.margins, mh=mh0,
+        n=jnp.zeros((), jnp.int32), running=pa.usable & (mh0 < 1.0))
+
+
+def _path_step(a: _Archive, s: _PathState, C, config: SolverConfig) -> _PathState:
+    """One step of the path: to the next event, then the active set's update."""
+    q, real = a.q, a.real
+    t, f = q.shape[0], s.slot_row.shape[0]
+    dtype = q.dtype
+    big = jnp.asarray(jnp.inf, dtype)
+
+    def safe_div(num, den, where):
+        return jnp.where(where, num / jnp.where(where, den, 1.0), big)
+
+    k, sq, slot_row, inv, alpha, free = s.k, s.sq, s.slot_row, s.inv, s.alpha, s.free
+    occupied = slot_row < t
+    rows = jnp.minimum(slot_row, t - 1)
+    ks = jnp.where(occupied, k[rows], 0.0)
+    z = inv @ ks  # (f,), 0 on empty slots
+    dm = jnp.where(free, 0.0, k - z @ s.qf)
+    dmh = sq - jnp.vdot(ks, z)
+    alpha_s = alpha[rows]
+    d_done = safe_div(1.0 - s.mh, dmh, dmh > config.path_tolerance * sq)
+    d_cap = C - s.beta
+    d_leave = jnp.minimum(safe_div(alpha_s, z, occupied & (z > 0)),
+                          safe_div(C - alpha_s, -z, occupied & (z < 0)))
+    lower = real & ~free & ~s.upper & ~s.held
+    d_join = jnp.minimum(safe_div(jnp.maximum(s.m - 1.0, 0.0), -dm, lower & (dm < 0)),
+                         safe_div(jnp.maximum(1.0 - s.m, 0.0), dm, s.upper & (dm > 0)))
+    # A held row is free (0 < α < C, margin 1) but was in the slotted rows'
+    # span; once its margin would move (a row it depended on left), it takes
+    # a slot at once.
+    d_join = jnp.where(s.held & (jnp.abs(dm) > s.threshold), 0.0, d_join)
+    s_out, i_in = jnp.argmin(d_leave), jnp.argmin(d_join)
+    d_out, d_in = jnp.maximum(d_leave[s_out], 0.0), jnp.maximum(d_join[i_in], 0.0)
+    d_end = jnp.minimum(d_done, d_cap)
+    delta = jnp.minimum(jnp.minimum(d_out, d_in), d_end)
+    leave = (d_out < d_end) & (d_out <= d_in)
+    join = (d_in < d_end) & ~leave
+    alpha = alpha.at[slot_row].add(-delta * z, mode="drop")
+    beta, m, mh = s.beta + delta, s.m + delta * dm, s.mh + delta * dmh
+    # A slotted row leaves (to 0 or C), or a bound row takes an empty slot:
+    # one rank-one update of Q_FF⁻¹ either way.
+    i_out, to_upper = rows[s_out], z[s_out] < 0
+    empty = jnp.argmax(~occupied)
+    q_in = q[i_in]
+    b = jnp.where(occupied, q_in[rows], 0.0)
+    mb = inv @ b
+    sigma = q_in[i_in] - jnp.vdot(b, mb)
+    join_ok = join & ~occupied[empty] & (sigma > config.path_tolerance * q_in[i_in])
+    u = jnp.where(leave, inv[:, s_out], mb - jax.nn.one_hot(empty, f, dtype=dtype))
+    c = jnp.where(leave, -1.0 / jnp.where(leave, inv[s_out, s_out], 1.0),
+                  jnp.where(join_ok, 1.0 / jnp.where(join_ok, sigma, 1.0), 0.0))
+    inv = inv + c * jnp.outer(u, u)
+    slot = jnp.where(leave, s_out, empty)
+    changed = leave | join_ok
+    slot_row = slot_row.at[slot].set(jnp.where(leave, t, jnp.where(join_ok, i_in, slot_row[slot])))
+    qf = s.qf.at[slot].set(jnp.where(leave, 0.0, jnp.where(join_ok, q_in, s.qf[slot])))
+    kept = slot_row < t
+    inv = jnp.where(kept[:, None] & kept[None, :], inv, 0.0)
+    row = jnp.where(leave, i_out, i_in)
+    free = free.at[row].set(jnp.where(changed, join_ok, free[row]))
+    held = s.held.at[row].set(s.held[row] & ~changed)
+    upper = s.upper.at[row].set(jnp.where(changed, leave & to_upper, s.upper[row]))
+    alpha = alpha.at[row].set(jnp.where(leave, jnp.where(to_upper, C, 0.0), alpha[row]))
+    beta = jnp.where(~leave & ~join & (d_cap <= d_done), C, beta)
+    n = s.n + 1
+    running = changed & (n < config.path_steps) & jnp.isfinite(delta)
+    return _PathState(k, sq, s.threshold, alpha, beta, slot_row, free, qf, inv, upper, held, m, mh, n, running)
+
+
+def _path_finish(pa: _PathArchive, s: _PathState, C):
+    """The ``(t + 1,)`` warm start at the path's end (the archive's solution
+    with ``β = 0`` if the path ended non-finite)."""
+    start = jnp.concatenate([s.alpha, s.beta[None]])
+    fallback = jnp.concatenate([pa.alpha, jnp.zeros((1,), start.dtype)])
+    return jnp.where(jnp.all(jnp.isfinite(start)), jnp.clip(start, 0.0, C), fallback)
+
+
 def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: SolverConfig):
     """The dual solution of the archive plus the row ``h = sign·d``, by following
     its multiplier ``β`` up from 0 (incremental SVM, Cauwenberghs & Poggio 2001).
@@ -791,77 +899,9 @@ def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: Solve
     accuracy. Returns the ``(t + 1,)`` start (the archive's solution with
     ``β = 0`` when the path is not usable or ends non-finite) and its steps.
     """
-    dtype = a.q.dtype
-    q, real = a.q, a.real
-    t, f = q.shape[0], pa.slot_row.shape[0]
-    k = sign * cross  # D_A h
-    big = jnp.asarray(jnp.inf, dtype)
-    mh0 = jnp.vdot(k, pa.alpha)  # hᵀw_A
-    zero = jnp.zeros((), dtype)
-
-    def safe_div(num, den, where):
-        return jnp.where(where, num / jnp.where(where, den, 1.0), big)
-
-    def body(s):
-        alpha, beta, slot_row, inv, upper, held, m, mh, n, _ = s
-        occupied, rows = _free_slots(q, slot_row, f)
-        free = jnp.zeros(t, bool).at[slot_row].set(True, mode="drop")
-        ks = jnp.where(occupied, k[rows], 0.0)
-        z = inv @ ks  # (f,), 0 on empty slots
-        dm = jnp.where(free, 0.0, k - q[:, rows] @ z)
-        dmh = sq - jnp.vdot(ks, z)
-        alpha_s = alpha[rows]
-        d_done = safe_div(1.0 - mh, dmh, dmh > config.path_tolerance * sq)
-        d_cap = C - beta
-        d_leave = jnp.minimum(safe_div(alpha_s, z, occupied & (z > 0)),
-                              safe_div(C - alpha_s, -z, occupied & (z < 0)))
-        held = held & ~free
-        lower = real & ~free & ~upper & ~held
-        # A held row is free (0 < α < C, margin 1) but was in the slotted rows'
-        # span; once its margin would move (a row it depended on left), it
-        # takes a slot at once.
-        moving = jnp.abs(dm) > jnp.sqrt(config.path_tolerance * jnp.diagonal(q) * sq)
-        d_join = jnp.minimum(safe_div(jnp.maximum(m - 1.0, 0.0), -dm, lower & (dm < 0)),
-                             safe_div(jnp.maximum(1.0 - m, 0.0), dm, upper & (dm > 0)))
-        d_join = jnp.where(held & moving, 0.0, d_join)
-        s_out, i_in = jnp.argmin(d_leave), jnp.argmin(d_join)
-        d_out, d_in = jnp.maximum(d_leave[s_out], 0.0), jnp.maximum(d_join[i_in], 0.0)
-        d_end = jnp.minimum(d_done, d_cap)
-        delta = jnp.minimum(jnp.minimum(d_out, d_in), d_end)
-        leave = (d_out < d_end) & (d_out <= d_in)
-        join = (d_in < d_end) & ~leave
-        alpha = alpha.at[slot_row].add(-delta * z, mode="drop")
-        beta, m, mh = beta + delta, m + delta * dm, mh + delta * dmh
-        # A slotted row leaves (to 0 or C), or a bound row takes an empty slot:
-        # one rank-one update of Q_FF⁻¹ either way.
-        i_out, to_upper = slot_row[s_out], z[s_out] < 0
-        empty = jnp.argmax(slot_row >= t)
-        b = jnp.where(occupied, q[i_in, rows], 0.0)
-        mb = inv @ b
-        sigma = q[i_in, i_in] - jnp.vdot(b, mb)
-        join_ok = join & (slot_row[empty] >= t) & (sigma > config.path_tolerance * q[i_in, i_in])
-        u = jnp.where(leave, inv[:, s_out], mb - jax.nn.one_hot(empty, f, dtype=dtype))
-        c = jnp.where(leave, -1.0 / jnp.where(leave, inv[s_out, s_out], 1.0),
-                      jnp.where(join_ok, 1.0 / jnp.where(join_ok, sigma, 1.0), 0.0))
-        inv = inv + c * jnp.outer(u, u)
-        slot_row = jnp.where(leave, slot_row.at[s_out].set(t),
-                             jnp.where(join_ok, slot_row.at[empty].set(i_in), slot_row))
-        kept = slot_row < t
-        inv = jnp.where(kept[:, None] & kept[None, :], inv, 0.0)
-        alpha = jnp.where(leave, alpha.at[i_out].set(jnp.where(to_upper, C, 0.0)), alpha)
-        upper = jnp.where(leave, upper.at[i_out].set(to_upper), jnp.where(join_ok, upper.at[i_in].set(False), upper))
-        beta = jnp.where(~leave & ~join & (d_cap <= d_done), C, beta)
-        n = n + 1
-        running = (leave | join_ok) & (n < config.path_steps) & jnp.isfinite(delta)
-        return alpha, beta, slot_row, inv, upper, held, m, mh, n, running
-
-    init = (pa.alpha, zero, pa.slot_row, pa.inverse, pa.upper, pa.held, pa.margins, mh0, jnp.zeros((), jnp.int32),
-            pa.usable & (mh0 < 1.0))
-    alpha, beta, *_, n, _ = jax.lax.while_loop(lambda s: s[-1], body, init)
-
-    start = jnp.concatenate([alpha, beta[None]])
-    fallback = jnp.concatenate([pa.alpha, zero[None]])
-    return jnp.where(jnp.all(jnp.isfinite(start)), jnp.clip(start, 0.0, C), fallback), n
+    s = jax.lax.while_loop(lambda s: s.running, lambda s: _path_step(a, s, C, config),
+                           _path_init(a, pa, sign * cross, sq, config))
+    return _path_finish(pa, s, C), s.n
 
 
 def _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config):
@@ -971,7 +1011,7 @@ def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive
 # --------------------------------------------------------------------------- #
 
 
-def _path_pairs(a: _Archive, cross, sq, solved, real, C, tol, atol, config, slots, refill):
+def _path_pairs(a: _Archive, cross, sq, solved, real, C, tol, atol, config, slots, refill, path_chunk=8):
     """The ``2n`` pair problems (plus rows, then minus rows) by the active-set
     path; the starts that fail the gap test go through the FISTA queue.
     Returns the batched ``(α, Qα, FISTA steps, converged)``."""
@@ -979,10 +1019,17 @@ def _path_pairs(a: _Archive, cross, sq, solved, real, C, tol, atol, config, slot
     signs = jnp.repeat(jnp.array([1.0, -1.0], cross.dtype), n)
     cross2, sq2 = jnp.concatenate([cross, cross]), jnp.concatenate([sq, sq])
     pa = _path_archive(a, C, tol, config)
-    starts = jax.lax.map(lambda x: _path_start(a, pa, *x, C, config)[0], (cross2, sq2, signs),
-                         batch_size=min(slots, 2 * n))  # (2n, t + 1), vmapped in chunks
-    # Qα of every start: the archive rows' margins, then the new row's.
     k2 = signs[:, None] * cross2
+    # Chunks of similar problems, sorted by the new row's margin under w_A: the
+    # problems the archive already solves (margin ≥ 1, no step) come last and
+    # their chunks end at once, and a chunk's paths vary less in length. A
+    # chunk runs until its longest path ends; small chunks waste less (8 was
+    # faster than 32, 64 or a work queue of 16 or 64 slots on Fig. 1's pools).
+    by_margin = jnp.argsort(k2 @ pa.alpha)
+    starts = jax.lax.map(lambda x: _path_start(a, pa, *x, 1.0, C, config)[0], (k2[by_margin], sq2[by_margin]),
+                         batch_size=min(path_chunk, 2 * n))  # vmapped in chunks
+    starts = starts[jnp.argsort(by_margin)]  # (2n, t + 1)
+    # Qα of every start: the archive rows' margins, then the new row's.
     q_alpha = jnp.concatenate([starts[:, :t] @ a.q + starts[:, t:] * k2,
                                (jnp.sum(k2 * starts[:, :t], axis=1) + sq2 * starts[:, t])[:, None]], axis=1)
     primal, _, gap = jax.vmap(lambda al, qa: _summary(al, qa, C, real))(starts, q_alpha)
@@ -996,7 +1043,7 @@ def _path_pairs(a: _Archive, cross, sq, solved, real, C, tol, atol, config, slot
             cross2[idx], sq2[idx], signs[idx])
         return p, starts[idx]
 
-    left = _queue(load, 2 * n, config, slots, refill, jnp.sum(todo, dtype=jnp.int32))
+    left = _queue(load, 2 * n, config, min(slots, 16), min(refill, 4), jnp.sum(todo, dtype=jnp.int32))
     back = jnp.argsort(order)
     alpha, qa, k, done = (x[back] for x in left)
     return (jnp.where(todo[:, None], alpha, starts), jnp.where(todo[:, None], qa, q_alpha),

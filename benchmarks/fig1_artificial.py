@@ -74,7 +74,7 @@ def init_state(key, pool, iterations, num_samples, with_samples):
                     first.astype(jnp.int32), samples, k_run)
 
 
-def make_step(method, sampler):
+def make_step(method, sampler, warm="path"):
     """One comparison for one run: choose, ask the expert, update."""
 
     def step(state: RunState, w_star, pool):
@@ -82,7 +82,7 @@ def make_step(method, sampler):
         u_best = pool[state.best]
         samples = state.samples
         if method == "AEUS":
-            scores = criteria.aeus(state.ranking, pool[:, None, :], method="queue").value
+            scores = criteria.aeus(state.ranking, pool[:, None, :], method="queue", warm=warm).value
             idx = jnp.argmax(jnp.where(state.queried, -jnp.inf, scores)).astype(jnp.int32)
         elif method == "eEUS":
             vs = V.sample_version_space(k_vs, state.ranking.rows(), state.ranking.mask,
@@ -111,7 +111,7 @@ def run_method(method, dim, args, keys, progress):
     init = jax.jit(jax.vmap(lambda k, p: init_state(
         jax.random.fold_in(k, 1), p, args.iterations, sampler.num_samples, with_samples)))
     state = init(keys, pools)
-    one = make_step(method, sampler)
+    one = make_step(method, sampler, args.warm)
     if method == "eEUS":
         # Runs in small groups: a (runs x samples x pool) batch falls out of
         # cache; lax.map over groups of 4 was 2x faster than one vmap.
@@ -194,6 +194,8 @@ def main(argv=None):
     ap.add_argument("--out", default="results/fig1")
     ap.add_argument("--pool", choices=["l1", "simplex"], default="l1")
     ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    ap.add_argument("--warm", choices=["path", "archive"], default="path",
+                    help="AEUS pair solves: the active-set path (default) or FISTA from the archive's solution")
     args = ap.parse_args(argv)
     for name in ("runs", "iterations"):
         if getattr(args, name) < 1:
