@@ -713,7 +713,7 @@ class _PathArchive(NamedTuple):
     held: Array  # (t,) bool, free but dependent on the slotted rows
     slot_row: Array  # (f,) int32 row in each slot, t = empty
     inverse: Array  # (f, f) (Q_FF)⁻¹ over the occupied slots, 0 elsewhere
-    usable: Array  # () bool: the active set reproduced the solution; else no path
+    resolved: Array  # () bool: the re-solve was kept (else α is the given solution)
 
 
 def _free_slots(q, rows_in_slots, f):
@@ -767,11 +767,13 @@ def _path_archive(a: _Archive, C, tol, config: SolverConfig) -> _PathArchive:
     solved = jnp.clip(rest.at[slot_row].set(inverse @ rhs, mode="drop"), 0.0, C)
     _, _, gap_given = _summary(alpha, q @ alpha, C, real)
     primal, _, gap_solved = _summary(solved, q @ solved, C, real)
-    # Usable when it is as good as the given solution or passes the tolerance
-    # itself (an accurate given solution may beat it by rounding).
-    usable = jnp.all(jnp.isfinite(solved)) & (gap_solved <= jnp.maximum(gap_given, tol * primal))
-    alpha = jnp.where(usable, solved, alpha)
-    return _PathArchive(alpha, q @ alpha, upper, held, slot_row, inverse, usable)
+    # Kept when it is as good as the given solution or passes the tolerance
+    # itself (an accurate given solution may beat it by rounding). Otherwise
+    # the path starts from the given solution: its free margins are 1 only to
+    # the given accuracy, which the path carries along and FISTA then removes.
+    resolved = jnp.all(jnp.isfinite(solved)) & (gap_solved <= jnp.maximum(gap_given, tol * primal))
+    alpha = jnp.where(resolved, solved, alpha)
+    return _PathArchive(alpha, q @ alpha, upper, held, slot_row, inverse, resolved)
 
 
 class _PathState(NamedTuple):
@@ -804,7 +806,7 @@ def _path_init(a: _Archive, pa: _PathArchive, k, sq, config: SolverConfig) -> _P
         k=k, sq=sq, threshold=jnp.sqrt(config.path_tolerance * jnp.diagonal(a.q) * sq),
         alpha=pa.alpha, beta=jnp.zeros((), a.q.dtype), slot_row=pa.slot_row, free=free, qf=qf,
         inv=pa.inverse, upper=pa.upper, held=pa.held, m=pa.margins, mh=mh0,
-        n=jnp.zeros((), jnp.int32), running=pa.usable & (mh0 < 1.0))
+        n=jnp.zeros((), jnp.int32), running=mh0 < 1.0)
 
 
 def _path_step(a: _Archive, s: _PathState, C, config: SolverConfig) -> _PathState:
@@ -897,7 +899,7 @@ def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: Solve
     steps; the caller's FISTA then certifies the point by its duality gap, so
     rounding, a full set of slots or a degenerate step costs iterations, never
     accuracy. Returns the ``(t + 1,)`` start (the archive's solution with
-    ``β = 0`` when the path is not usable or ends non-finite) and its steps.
+    ``β = 0`` when the path ends non-finite) and its steps.
     """
     s = jax.lax.while_loop(lambda s: s.running, lambda s: _path_step(a, s, C, config),
                            _path_init(a, pa, sign * cross, sq, config))

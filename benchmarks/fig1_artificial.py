@@ -25,18 +25,25 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import sys
 import time
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _devices import set_host_devices  # noqa: E402  (before JAX starts)
 
-from april_jax import archive as A
-from april_jax import criteria
-from april_jax import version_space as V
+if __name__ == "__main__":
+    set_host_devices(sys.argv[1:])
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from april_jax import archive as A  # noqa: E402
+from april_jax import criteria  # noqa: E402
+from april_jax import version_space as V  # noqa: E402
 
 METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
 POOL_SIZE = 1000
@@ -104,32 +111,78 @@ def make_step(method, sampler, warm="path"):
 
 
 def run_method(method, dim, args, keys, progress):
-    problems = jax.vmap(lambda k: make_problem(k, dim, args.pool))(keys)
+    """All runs of one (method, dimension): ``values`` (runs, iterations) and the pools' span.
+
+    The runs are split over the host devices (``shard_map``; padded with
+    copies of the last run to a multiple of the device count, dropped after);
+    each device goes through its runs one at a time or in small vmapped groups.
+    """
+    runs = len(keys)
+    devices = jax.devices()
+    pad = (-runs) % len(devices)
+    keys_padded = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)]) if pad else keys
+    problems = jax.vmap(lambda k: make_problem(k, dim, args.pool))(keys_padded)
     w_star, pools = problems
     sampler = V.SamplerConfig()
     with_samples = method == "eEUS"
     init = jax.jit(jax.vmap(lambda k, p: init_state(
         jax.random.fold_in(k, 1), p, args.iterations, sampler.num_samples, with_samples)))
-    state = init(keys, pools)
+    state = init(keys_padded, pools)
     one = make_step(method, sampler, args.warm)
     if method == "eEUS":
         # Runs in small groups: a (runs x samples x pool) batch falls out of
         # cache; lax.map over groups of 4 was 2x faster than one vmap.
-        step = jax.jit(lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p), batch_size=4))
+        local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p), batch_size=4)  # noqa: E731
     elif method == "AEUS":
         # One run at a time, each through the solver's work queue: 7x faster
         # than vmapped chunks over runs (most pair problems converge at once).
-        step = jax.jit(lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p)))
+        local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p))  # noqa: E731
     else:
-        step = jax.jit(jax.vmap(one))
-    values = np.zeros((len(keys), args.iterations), np.float32)
+        local = jax.vmap(one)
+    if len(devices) > 1:
+        mesh = jax.make_mesh((len(devices),), ("runs",), axis_types=(jax.sharding.AxisType.Explicit,))
+        spec = jax.sharding.PartitionSpec("runs")
+        # check_vma=False: the solvers build loop carries from constants (replicated)
+        # that become per-run values; every run is independent, so nothing is lost.
+        local = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec, spec), out_specs=(spec, spec),
+                              check_vma=False)
+        sharding = jax.sharding.NamedSharding(mesh, spec)
+        state, w_star, pools = jax.device_put((state, w_star, pools), sharding)
+    step = jax.jit(local)
+    values = np.zeros((runs + pad, args.iterations), np.float32)
     for it in range(args.iterations):
         state, value = step(state, w_star, pools)
         values[:, it] = np.asarray(value)
         progress(1)
-    scores = pools @ w_star[:, :, None]  # (runs, M, 1)
-    span = (np.asarray(jnp.min(scores, axis=(1, 2))), np.asarray(jnp.max(scores, axis=(1, 2))))
-    return values, span
+    scores = np.asarray(pools) @ np.asarray(w_star)[:, :, None]  # (runs, M, 1)
+    span = (scores.min(axis=(1, 2))[:runs], scores.max(axis=(1, 2))[:runs])
+    return values[:runs], span
+
+
+def _partial_path(out, method, dim):
+    return os.path.join(out, "partial", f"{method}_d{dim}.npz")
+
+
+def save_partial(out, method, dim, values, span, seconds, settings):
+    """One finished (method, dimension), atomically (``--resume`` reads it back)."""
+    path = _partial_path(out, method, dim)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp.npz"
+    np.savez(tmp, values=values, lo=span[0], hi=span[1], seconds=np.float64(seconds),
+             settings=np.array(json.dumps(settings, sort_keys=True)))
+    os.replace(tmp, path)
+
+
+def load_partial(out, method, dim, settings):
+    """A finished (method, dimension) of the same settings, or None."""
+    path = _partial_path(out, method, dim)
+    if not os.path.exists(path):
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        if json.loads(str(z["settings"])) != settings:
+            raise SystemExit(f"--resume: {path} was written with other settings "
+                             f"({str(z['settings'])}); use another --out or drop --resume")
+        return (z["values"], (z["lo"], z["hi"])), float(z["seconds"])
 
 
 def _progress(total):
@@ -196,7 +249,13 @@ def main(argv=None):
     ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     ap.add_argument("--warm", choices=["path", "archive"], default="path",
                     help="AEUS pair solves: the active-set path (default) or FISTA from the archive's solution")
+    ap.add_argument("--devices", type=int, default=os.cpu_count() or 1,
+                    help="host devices to split the runs over (default: one per CPU core; set before JAX starts)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the (method, dimension) results already in OUT/partial/ and run the rest")
     args = ap.parse_args(argv)
+    if args.devices < 1:
+        ap.error(f"--devices must be >= 1, got {args.devices}")
     for name in ("runs", "iterations"):
         if getattr(args, name) < 1:
             ap.error(f"--{name} must be >= 1, got {getattr(args, name)}")
@@ -206,18 +265,33 @@ def main(argv=None):
         if d < 2:
             ap.error(f"--dims must be >= 2, got {d}")
     os.makedirs(args.out, exist_ok=True)
+    from april_jax.cli import _compile_cache
+    _compile_cache()
 
+    settings = {"runs": args.runs, "iterations": args.iterations, "seed": args.seed, "pool": args.pool,
+                "warm": args.warm}
     t_start = time.perf_counter()
-    tick, close = _progress(len(args.dims) * len(args.methods) * args.iterations)
-    results, timing = {}, {}
+    results, timing, todo = {}, {}, []
     for dim in args.dims:
-        keys = jax.random.split(jax.random.fold_in(jax.random.key(args.seed), dim), args.runs)
         for method in args.methods:
-            t0 = time.perf_counter()
-            results[(method, dim)] = run_method(method, dim, args, keys, tick)
-            timing[(method, dim)] = time.perf_counter() - t0
+            done = load_partial(args.out, method, dim, settings) if args.resume else None
+            if done is None:
+                todo.append((method, dim))
+            else:
+                results[(method, dim)], timing[(method, dim)] = done
+    if args.resume:
+        print(f"--resume: {len(results)} of {len(results) + len(todo)} (method, dimension) parts "
+              f"already in {os.path.join(args.out, 'partial')}", file=sys.stderr)
+    tick, close = _progress(len(todo) * args.iterations)
+    for method, dim in todo:
+        keys = jax.random.split(jax.random.fold_in(jax.random.key(args.seed), dim), args.runs)
+        t0 = time.perf_counter()
+        results[(method, dim)] = run_method(method, dim, args, keys, tick)
+        timing[(method, dim)] = time.perf_counter() - t0
+        save_partial(args.out, method, dim, *results[(method, dim)], timing[(method, dim)], settings)
     close()
     wall = time.perf_counter() - t_start
+    results = {(m, d): results[(m, d)] for d in args.dims for m in args.methods}  # table order
 
     rows = []
     for (method, dim), (v, _) in results.items():
@@ -243,7 +317,8 @@ def main(argv=None):
             cells = [f"{r[:, m - 1].mean():.3f} ± {r[:, m - 1].std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0:.3f}"
                      for m in marks]
             print(f"| {dim} | {method} | " + " | ".join(cells) + f" | {timing[(method, dim)]:.1f} |")
-    print(f"\nwall time {wall:.1f} s on {jax.devices()[0].platform} ({os.cpu_count()} CPUs)")
+    print(f"\nwall time {wall:.1f} s on {len(jax.devices())} {jax.devices()[0].platform} device(s) "
+          f"({os.cpu_count()} CPUs); the time column is each part's own (from the earlier run where resumed)")
     print(f"wrote {os.path.join(args.out, 'results.csv')}" + (f" and {os.path.join(args.out, 'fig1.png')}" if wrote_png else ""))
 
 

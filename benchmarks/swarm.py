@@ -28,24 +28,10 @@ import os
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _devices import set_host_devices  # noqa: E402  (before JAX starts)
 
-def _devices_flag(argv) -> None:
-    """Before JAX starts: one host device per core (``--devices``, default all
-    cores), so the driver splits the runs over them; an explicit XLA_FLAGS
-    device count wins."""
-    n = None
-    for i, a in enumerate(argv):
-        if a == "--devices" and i + 1 < len(argv):
-            n = argv[i + 1]
-        elif a.startswith("--devices="):
-            n = a.split("=", 1)[1]
-    n = n if n is not None else str(os.cpu_count() or 1)
-    flags = os.environ.get("XLA_FLAGS", "")
-    if n.isdigit() and int(n) >= 1 and "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
-
-
-_devices_flag(sys.argv[1:])
+set_host_devices(sys.argv[1:])
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from april_jax import studies  # noqa: E402
