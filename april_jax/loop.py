@@ -200,6 +200,11 @@ class APRILConfig:
         slow problem from holding up a whole chunk.
       aeus_dedup: solve each distinct candidate behaviour vector once (same
         values; see :func:`april_jax.criteria.aeus`).
+      aeus_warm: the pair problems' warm start, ``"archive"`` (default:
+        FISTA from the archive's solution) or ``"path"`` (the active-set
+        path, then FISTA where its point fails the gap test; with
+        ``aeus_method="queue"``). Same values up to the solver's tolerance;
+        the README's loop results were measured with ``"archive"``.
       aeus_runs: ``"map"`` (default): the runs' RankSVM problems are solved
         one run after the other (``lax.map``), each run's work queue alone;
         ``"vmap"``: all runs' queues in one batched loop, which runs until
@@ -230,6 +235,7 @@ class APRILConfig:
     aeus_chunk: int = 44
     aeus_method: str = "queue"
     aeus_dedup: bool = True
+    aeus_warm: str = "archive"
     aeus_runs: str = "map"
     terminal_cluster: bool = False
     common_random_numbers: bool = False
@@ -260,6 +266,9 @@ class APRILConfig:
         if self.aeus_method not in ("chunked", "queue"):
             raise ValueError(f"{where}: aeus_method must be 'chunked' or 'queue', "
                              f"got {self.aeus_method!r}")
+        if self.aeus_warm not in ranksvm.WARM_STARTS:
+            raise ValueError(f"{where}: aeus_warm must be one of {ranksvm.WARM_STARTS}, "
+                             f"got {self.aeus_warm!r}")
 
 
 @_pytree_dataclass
@@ -445,7 +454,7 @@ class APRILMethod:
 
             def one(args):
                 val = criteria.aeus(args[0], args[1], cfg.C, cfg.solver, chunk=cfg.aeus_chunk,
-                                    method=cfg.aeus_method, dedup=cfg.aeus_dedup)
+                                    method=cfg.aeus_method, dedup=cfg.aeus_dedup, warm=cfg.aeus_warm)
                 return val.value, jnp.sum(~val.converged, dtype=jnp.int32)
 
             # Each run's solver loop alone: vmapped, every step would wait for

@@ -205,6 +205,13 @@ def ours_aeus_queue(ranking, candidates):
     return criteria.AEUSValue(value=jnp.mean(per, axis=-1), per_trajectory=per, converged=jnp.all(ok, axis=-1))
 
 
+def ours_aeus_path(ranking, candidates):
+    """``criteria.aeus`` through the work queue with the active-set path warm start."""
+    from april_jax import criteria
+
+    return criteria.aeus(ranking, candidates, C, method="queue", warm="path")
+
+
 def iteration_stats(ranking, candidates):
     """FISTA steps of the 2·P·K problems (mean, max): a vmapped batch runs until its slowest stops."""
     import jax
@@ -237,14 +244,17 @@ def run_ours(args, demos, answers, cands, devices=1):
         x = jax.device_put(x, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch")))
     out = {}
     if devices == 1:
-        variants = [("aeus", ours_aeus), ("chunked", ours_aeus_chunked), ("queue", ours_aeus_queue)]
+        variants = [("aeus", ours_aeus), ("chunked", ours_aeus_chunked), ("queue", ours_aeus_queue),
+                    ("path", ours_aeus_path)]
     else:
         # Auto sharding of the flat vmap (the headline), and shard_map of the chunked variant:
         # each device runs its own chunks with no cross-device traffic inside the loops.
         spec = jax.sharding.PartitionSpec
         variants = [("aeus", ours_aeus),
                     ("chunked", jax.shard_map(ours_aeus_chunked, mesh=mesh, in_specs=(spec(), spec("batch")),
-                                              out_specs=spec("batch"), check_vma=False))]
+                                              out_specs=spec("batch"), check_vma=False)),
+                    ("path", jax.shard_map(ours_aeus_path, mesh=mesh, in_specs=(spec(), spec("batch")),
+                                           out_specs=spec("batch"), check_vma=False))]
     for name, fn in variants:
         c, r, res = _timeit(fn, (ranking, x), args.repeats)
         n = cands.shape[0]
@@ -421,8 +431,9 @@ def main(argv=None):
     rows = []
     labels = {"aeus": "april-jax `criteria.aeus`, jit, 1 device",
               "chunked": f"april-jax `criteria.aeus` in `lax.map` chunks of {CHUNK} candidates, jit, 1 device",
-              "queue": "april-jax, AEUS on `ranksvm.solve_pairs` (work queue), jit, 1 device"}
-    for key in ("aeus", "chunked", "queue"):
+              "queue": "april-jax, AEUS on `ranksvm.solve_pairs` (work queue), jit, 1 device",
+              "path": "april-jax `criteria.aeus(method=\"queue\", warm=\"path\")` (active-set path), jit, 1 device"}
+    for key in ("aeus", "chunked", "queue", "path"):
         rows.append((labels[key], ours[key]))
     if child:
         n = child["devices"]
@@ -430,6 +441,8 @@ def main(argv=None):
                      child["aeus"]))
         rows.append((f"april-jax `criteria.aeus` in chunks of {CHUNK}, `shard_map` over {n} host devices",
                      child["chunked"]))
+        rows.append((f"april-jax `criteria.aeus(method=\"queue\", warm=\"path\")`, `shard_map` over {n} host devices",
+                     child["path"]))
     print()
     for label, r in rows:
         r["rate"] = P / r["run_s"]
@@ -440,11 +453,12 @@ def main(argv=None):
               f"rel err vs Clarabel on {n_cvx}: AEUS {r['err'][0]:.1e}, brackets {r['err'][1]:.1e}; "
               f"not converged: {r['not_converged']} of {P}")
     if child:
-        same = max(rel_err(child[k]["value"], ours["aeus"]["value"]) for k in ("aeus", "chunked"))
+        same = max(rel_err(child[k]["value"], ours["aeus"]["value"]) for k in ("aeus", "chunked", "path"))
         print(f"sharded vs 1 device, all {P} AEUS values: max rel diff {same:.1e}"
               + (f" ({child['pad']} candidates repeated to fill the devices, not counted)" if child["pad"] else ""))
-    print(f"\nratio ours/cvxpy (headline, `criteria.aeus` on 1 device vs cvxpy + {base_name}): "
-          f"{ours['aeus']['rate'] / base_rate:,.0f}x (issue target >= 500x)")
+    print(f"\nratio ours/cvxpy (`criteria.aeus` defaults on 1 device vs cvxpy + {base_name}): "
+          f"{ours['aeus']['rate'] / base_rate:,.0f}x; with the active-set path (warm=\"path\"): "
+          f"{ours['path']['rate'] / base_rate:,.0f}x (issue target >= 500x)")
 
     print()
     print(f"AEUS of {P} candidates x {K} trajectories, archive of {n_c} constraints, D = {args.dim}, "

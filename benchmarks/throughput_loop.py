@@ -11,7 +11,8 @@
    run's problems in turn, each distinct vector once, work queue, solver
    patience 500) and with one of them undone at a time, and prints each
    one's time relative to the default, the largest relative difference of
-   the AEUS values and how often the best candidate agrees; last, the same
+   the AEUS values and how often the best candidate agrees; then with the
+   pair problems warm-started by the active-set path; last, the same
    generation with the plain utility J_t, i.e. without any RankSVM solve.
 """
 
@@ -63,6 +64,7 @@ def main(argv=None):
         best, keys)
     settings = [
         ("loop default (runs in turn, distinct vectors, queue, patience 500)", APRILConfig()),
+        ("the active-set path warm start (aeus_warm='path')", APRILConfig(aeus_warm="path")),
         ("runs vmapped", APRILConfig(aeus_runs="vmap")),
         ("every trajectory solved (no dedup)", APRILConfig(aeus_dedup=False)),
         ("patience 4000", APRILConfig(solver=ranksvm.SolverConfig())),

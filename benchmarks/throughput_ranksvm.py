@@ -171,6 +171,10 @@ def pair_solvers(args, tol, archive, alpha_archive):
         p = ranksvm.solve_pairs(archive, mask, alpha_archive, new, args.C, tol=tol)
         return fields(p.plus, p.minus)
 
+    def path(new):  # the active-set path from the archive's solution, then the queue
+        p = ranksvm.solve_pairs(archive, mask, alpha_archive, new, args.C, tol=tol, warm="path")
+        return fields(p.plus, p.minus)
+
     def warm(new):  # warm start, vmapped in chunks
         def one(d):
             p = ranksvm.solve_pair(archive, mask, alpha_archive, d, args.C, tol=tol)
@@ -186,7 +190,7 @@ def pair_solvers(args, tol, archive, alpha_archive):
 
         return jax.lax.map(one, new, batch_size=args.batch_size)
 
-    return {"queue": queue, "warm": warm, "pair_cold": cold}
+    return {"path": path, "queue": queue, "warm": warm, "pair_cold": cold}
 
 
 def shard(fn, n_devices):
@@ -328,7 +332,7 @@ def our_runs(args, diffs, archive, u_best, candidates, n_devices):
         sp, sm = iteration_stats(ip, args.batch_size), iteration_stats(im, args.batch_size)
         stats = {"mean": (sp["mean"] + sm["mean"]) / 2, "max": max(sp["max"], sm["max"]),
                  "chunk_max_mean": (sp["chunk_max_mean"] + sm["chunk_max_mean"]) / 2}
-        if name == "queue":
+        if name in ("queue", "path"):
             stats["chunk_max_mean"] = None  # no chunks: each problem runs its own steps
         res[name] = {"n": m, "compile_s": compile_s, "run_s": run_s,
                      "plus": np.asarray(fp).tolist(), "minus": np.asarray(fm).tolist(),
@@ -447,7 +451,8 @@ def main():
         ])
         pair_ref = cvxpy_runs(aug, args.C, only="Clarabel")["Clarabel"]["objective"]
     pair_rows = []
-    names = {"queue": "warm, solve_pairs (work queue)", "warm": "warm, vmap(solve_pair) in chunks",
+    names = {"path": "active-set path, solve_pairs(warm=\"path\")",
+             "queue": "warm, solve_pairs (work queue)", "warm": "warm, vmap(solve_pair) in chunks",
              "pair_cold": "cold, vmap(solve) on the augmented rows"}
     for res, label in ((ours, "1 device"), (two, f"{two['devices']} host devices" if two else None)):
         if res is None:

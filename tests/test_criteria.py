@@ -107,5 +107,11 @@ def test_queue_method_equals_chunked():
     b = criteria.aeus(r, cands, method="queue")
     np.testing.assert_allclose(a.value, b.value, rtol=2e-3)
     assert bool(jnp.all(b.converged))
+    for method in ("queue", "chunked"):  # the active-set path: the same criterion
+        c = criteria.aeus(r, cands, method=method, warm="path")
+        np.testing.assert_allclose(c.value, a.value, rtol=2e-3)
+        assert bool(jnp.all(c.converged))
+    with pytest.raises(ValueError, match="warm must be one of"):
+        criteria.aeus(r, cands, warm="cold")
     with pytest.raises(ValueError, match="method must be 'chunked' or 'queue'"):
         criteria.aeus(r, cands, method="fast")
