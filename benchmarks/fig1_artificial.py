@@ -238,6 +238,42 @@ def plot(path, results, dims, methods):
     os.replace(tmp, path)
 
 
+def _rescaled(results, method, dim):
+    v, (lo, hi) = results[(method, dim)]
+    return (v - lo[:, None]) / (hi - lo)[:, None]
+
+
+def print_claims(results, dims, methods, iterations):
+    """The paper's three readings of Fig. 1, as paired differences (same runs:
+    the same w*, pool and first point for every method) of the rescaled values,
+    mean ± standard error over the runs, after n comparisons."""
+    if not set(METHODS) <= set(methods):
+        return
+    early = min(10, iterations)
+    marks = sorted({early, min(30, iterations), iterations})
+
+    def diff(a, b, n):
+        d = _rescaled(results, a, dim)[:, n - 1] - _rescaled(results, b, dim)[:, n - 1]
+        se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0
+        return f"{d.mean():+.3f} ± {se:.3f}"
+
+    print("\nThe paper's claims, as paired differences of the rescaled values (mean ± s.e. over runs):")
+    print("  AEUS − eEUS near 0 at every d (AEUS approximates EUS), AEUS degrading gracefully with d;")
+    print("  AEUS − Random shrinking as d grows (Random catches up);")
+    print("  Max-Coord − AEUS near or above 0 early at small d, and falling as d grows.\n")
+    cols = ([f"AEUS n={n}" for n in marks] + [f"AEUS − eEUS n={n}" for n in marks]
+            + [f"AEUS − Random n={n}" for n in marks] + [f"Max-Coord − AEUS n={n}" for n in (min(5, iterations), early, iterations)])
+    print("| d | " + " | ".join(cols) + " |")
+    print("|---|" + "---:|" * len(cols))
+    for dim in dims:
+        aeus = _rescaled(results, "AEUS", dim)
+        cells = [f"{aeus[:, n - 1].mean():.3f}" for n in marks]
+        cells += [diff("AEUS", "eEUS", n) for n in marks]
+        cells += [diff("AEUS", "Random", n) for n in marks]
+        cells += [diff("Max-Coord", "AEUS", n) for n in (min(5, iterations), early, iterations)]
+        print(f"| {dim} | " + " | ".join(cells) + " |")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dims", type=int, nargs="+", default=[10, 20, 50, 100])
@@ -317,8 +353,10 @@ def main(argv=None):
             cells = [f"{r[:, m - 1].mean():.3f} ± {r[:, m - 1].std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0:.3f}"
                      for m in marks]
             print(f"| {dim} | {method} | " + " | ".join(cells) + f" | {timing[(method, dim)]:.1f} |")
+    print_claims(results, args.dims, args.methods, args.iterations)
     print(f"\nwall time {wall:.1f} s on {len(jax.devices())} {jax.devices()[0].platform} device(s) "
-          f"({os.cpu_count()} CPUs); the time column is each part's own (from the earlier run where resumed)")
+          f"({os.cpu_count()} CPUs); the parts' own times (the time column, from the run that computed "
+          f"each) add up to {sum(timing.values()):.1f} s")
     print(f"wrote {os.path.join(args.out, 'results.csv')}" + (f" and {os.path.join(args.out, 'fig1.png')}" if wrote_png else ""))
 
 
