@@ -20,6 +20,11 @@ def _script():
     return module
 
 
+def _text(path):
+    with open(path) as f:
+        return f.read()
+
+
 def _rows(path):
     with open(path) as f:
         return list(csv.DictReader(f))
@@ -45,10 +50,10 @@ def test_fig1_csv_resume_and_solvers(tmp_path, capsys):
     capsys.readouterr()
 
     # Resume: every part is read back, nothing recomputed, the same CSV.
-    before = open(os.path.join(out, "results.csv")).read()
+    before = _text(os.path.join(out, "results.csv"))
     fig1.main(argv + ["--resume"])
     assert "4 of 4 (method, dimension) parts already" in capsys.readouterr().err
-    assert open(os.path.join(out, "results.csv")).read() == before
+    assert _text(os.path.join(out, "results.csv")) == before
     with pytest.raises(SystemExit, match="other settings"):
         fig1.main(["--dims", "4", "--runs", "3", "--iterations", "5", "--out", out, "--resume"])
 
