@@ -707,7 +707,7 @@ class _PathArchive(NamedTuple):
     (duplicates, chains of differences) are *held*: their multipliers stay as
     they are along the path."""
 
-    alpha: Array  # (t,) α_A, re-solved on its free set when that lowers the gap
+    alpha: Array  # (t,) α_A, re-solved on its free set when that is kept (resolved)
     margins: Array  # (t,) Qα
     upper: Array  # (t,) bool, α = C
     held: Array  # (t,) bool, free but dependent on the slotted rows
@@ -716,8 +716,9 @@ class _PathArchive(NamedTuple):
     resolved: Array  # () bool: the re-solve was kept (else α is the given solution)
 
 
-def _free_slots(q, rows_in_slots, f):
-    """Rows, gathered Gram entries and a mask for the occupied slots."""
+def _free_slots(q, rows_in_slots):
+    """``(occupied, rows)``: which slots hold a row, and the rows (empty slots,
+    marked ``t``, read row ``t − 1``; mask with ``occupied``)."""
     t = q.shape[0]
     occupied = rows_in_slots < t
     return occupied, jnp.clip(rows_in_slots, 0, t - 1)
@@ -746,7 +747,7 @@ def _path_archive(a: _Archive, C, tol, config: SolverConfig) -> _PathArchive:
         # Greedy: slot row j if it is independent of the rows slotted so far
         # (its Schur complement σ is not negligible); one rank-one update.
         slot_row, inv, used = s
-        occupied, rows = _free_slots(q, slot_row, f)
+        occupied, rows = _free_slots(q, slot_row)
         b = jnp.where(occupied, q[j, rows], 0.0)
         mb = inv @ b
         sigma = q[j, j] - jnp.vdot(b, mb)
@@ -758,7 +759,7 @@ def _path_archive(a: _Archive, C, tol, config: SolverConfig) -> _PathArchive:
 
     slot_row, inverse, _ = jax.lax.fori_loop(
         0, t, take, (jnp.full((f,), t, jnp.int32), jnp.zeros((f, f), q.dtype), jnp.zeros((), jnp.int32)))
-    occupied, rows = _free_slots(q, slot_row, f)
+    occupied, rows = _free_slots(q, slot_row)
     free = jnp.zeros(t, bool).at[slot_row].set(True, mode="drop")
     held = candidate & ~free
     rest = jnp.where(upper, C, jnp.where(held, alpha, 0.0)).astype(q.dtype)
