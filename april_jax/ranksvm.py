@@ -797,8 +797,9 @@ class _PathState(NamedTuple):
     running: Array  # () bool
 
 
-def _path_init(a: _Archive, pa: _PathArchive, k, sq, config: SolverConfig) -> _PathState:
-    """The path's start for the new row with ``k = D_A h``: the archive's active set, β = 0."""
+def _path_init(a: _Archive, pa: _PathArchive, k, sq, active, config: SolverConfig) -> _PathState:
+    """The path's start for the new row with ``k = D_A h``: the archive's active set, β = 0.
+    ``active=False`` (a problem the caller does not want) takes no step."""
     t = a.q.shape[0]
     mh0 = jnp.vdot(k, pa.alpha)  # hᵀw_A: the archive's solution already meets h when ≥ 1
     free = jnp.zeros(t, bool).at[pa.slot_row].set(True, mode="drop")
@@ -807,7 +808,7 @@ def _path_init(a: _Archive, pa: _PathArchive, k, sq, config: SolverConfig) -> _P
         k=k, sq=sq, threshold=jnp.sqrt(config.path_tolerance * jnp.diagonal(a.q) * sq),
         alpha=pa.alpha, beta=jnp.zeros((), a.q.dtype), slot_row=pa.slot_row, free=free, qf=qf,
         inv=pa.inverse, upper=pa.upper, held=pa.held, m=pa.margins, mh=mh0,
-        n=jnp.zeros((), jnp.int32), running=mh0 < 1.0)
+        n=jnp.zeros((), jnp.int32), running=active & (mh0 < 1.0))
 
 
 def _path_step(a: _Archive, s: _PathState, C, config: SolverConfig) -> _PathState:
@@ -821,8 +822,7 @@ def _path_step(a: _Archive, s: _PathState, C, config: SolverConfig) -> _PathStat
         return jnp.where(where, num / jnp.where(where, den, 1.0), big)
 
     k, sq, slot_row, inv, alpha, free = s.k, s.sq, s.slot_row, s.inv, s.alpha, s.free
-    occupied = slot_row < t
-    rows = jnp.minimum(slot_row, t - 1)
+    occupied, rows = _free_slots(q, slot_row)
     ks = jnp.where(occupied, k[rows], 0.0)
     z = inv @ ks  # (f,), 0 on empty slots
     dm = jnp.where(free, 0.0, k - z @ s.qf)
@@ -885,7 +885,7 @@ def _path_finish(pa: _PathArchive, s: _PathState, C):
     return jnp.where(jnp.all(jnp.isfinite(start)), jnp.clip(start, 0.0, C), fallback)
 
 
-def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: SolverConfig):
+def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: SolverConfig, active=True):
     """The dual solution of the archive plus the row ``h = sign·d``, by following
     its multiplier ``β`` up from 0 (incremental SVM, Cauwenberghs & Poggio 2001).
 
@@ -900,11 +900,11 @@ def _path_start(a: _Archive, pa: _PathArchive, cross, sq, sign, C, config: Solve
     steps; the caller's FISTA then certifies the point by its duality gap, so
     rounding, a full set of slots or a degenerate step costs iterations, never
     accuracy. Returns the ``(t + 1,)`` start (the archive's solution with
-    ``β = 0`` when the path ends non-finite) and its steps.
+    ``β = 0`` when the path ends non-finite or ``active`` is False).
     """
     s = jax.lax.while_loop(lambda s: s.running, lambda s: _path_step(a, s, C, config),
-                           _path_init(a, pa, sign * cross, sq, config))
-    return _path_finish(pa, s, C), s.n
+                           _path_init(a, pa, sign * cross, sq, active, config))
+    return _path_finish(pa, s, C)
 
 
 def _check_pair_args(archive_diffs, archive_mask, alpha_archive, archive_gram, C, tol, atol, config):
@@ -960,8 +960,9 @@ def solve_pair(
       warm: static, one of :data:`WARM_STARTS`. ``"archive"`` starts FISTA at
         ``(α_A, 0)``; ``"path"`` first follows the active-set path from the
         archive's solution to the pair problem's (exact up to rounding, a few
-        ``O(t²)`` steps each) and starts FISTA there, which then usually
-        stops at its first gap test. Same results up to the tolerance.
+        ``O(t·f + f²)`` steps, ``f ≤ path_free`` free rows) and starts FISTA
+        there, which then usually stops at its first gap test. Same results
+        up to the tolerance.
 
     Returns:
       A :class:`PairSolution`; each part has ``w`` ``(D,)`` and ``alpha``
@@ -996,7 +997,7 @@ def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive
     def one_direction(sign):
         p, start = _pair_problem(a, cross, sq, sign, C, tol, atol, config)
         if pa is not None:
-            start, _ = _path_start(a, pa, cross, sq, sign, C, config)
+            start = _path_start(a, pa, cross, sq, sign, C, config)
         alpha, q_alpha, k, done = _iterate(p, start, config)
         w = alpha[:-1] @ a.rows + (sign * alpha[-1]) * d
         return _record(w, alpha, q_alpha, C, p.real, k, done)
@@ -1028,8 +1029,10 @@ def _path_pairs(a: _Archive, cross, sq, solved, real, C, tol, atol, config, slot
     # their chunks end at once, and a chunk's paths vary less in length. A
     # chunk runs until its longest path ends; small chunks waste less (8 was
     # faster than 32, 64 or a work queue of 16 or 64 slots on Fig. 1's pools).
-    by_margin = jnp.argsort(k2 @ pa.alpha)
-    starts = jax.lax.map(lambda x: _path_start(a, pa, *x, 1.0, C, config)[0], (k2[by_margin], sq2[by_margin]),
+    # Problems past ``count`` (padding) take no step and sort last.
+    by_margin = jnp.argsort(jnp.where(solved, k2 @ pa.alpha, jnp.inf))
+    starts = jax.lax.map(lambda x: _path_start(a, pa, x[0], x[1], 1.0, C, config, active=x[2]),
+                         (k2[by_margin], sq2[by_margin], solved[by_margin]),
                          batch_size=min(path_chunk, 2 * n))  # vmapped in chunks
     starts = starts[jnp.argsort(by_margin)]  # (2n, t + 1)
     # Qα of every start: the archive rows' margins, then the new row's.
@@ -1105,9 +1108,10 @@ def solve_pairs(
         ``0 … count−1`` are solved, the others' results are meaningless
         (zero iterations, ``converged=False``). Lets a caller compact the
         distinct rows of a batch to the front and solve only those.
-      warm: static, as in :func:`solve_pair`; with ``"path"`` the paths of all
-        ``2n`` problems run first (vmapped in chunks of ``slots``) and the
-        queue then iterates only those their gap test does not pass.
+      warm: static, as in :func:`solve_pair`; with ``"path"`` the paths of the
+        ``2·count`` problems run first (vmapped in chunks of 8) and a FISTA
+        queue of at most 16 slots then iterates only those whose end point
+        fails the gap test.
 
     Returns:
       A :class:`PairSolution` whose fields have a leading ``n`` axis.

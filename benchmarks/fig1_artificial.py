@@ -348,8 +348,7 @@ def main(argv=None):
     print("|---|---|" + "---:|" * len(marks) + "---:|")
     for dim in args.dims:
         for method in args.methods:
-            v, (lo, hi) = results[(method, dim)]
-            r = (v - lo[:, None]) / (hi - lo)[:, None]
+            r = _rescaled(results, method, dim)
             cells = [f"{r[:, m - 1].mean():.3f} ± {r[:, m - 1].std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0:.3f}"
                      for m in marks]
             print(f"| {dim} | {method} | " + " | ".join(cells) + f" | {timing[(method, dim)]:.1f} |")
