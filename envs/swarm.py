@@ -90,9 +90,72 @@ DISPERSED = 3.0
 policies: median 0.67, the best of 256 about 2.8)."""
 
 
+SUPPORTED_PHYSICS = "brax >=0.14.2,<0.15 with mujoco and mujoco-mjx >=3.17,<4 (the same version)"
+"""The physics stack the swarm is tested on (pyproject.toml's ranges)."""
+
+
+def _version_tuple(version: str) -> tuple[int, ...]:
+    """The leading numeric release of a version string: '3.17.0rc1' -> (3, 17, 0)."""
+    parts = []
+    for piece in version.split("."):
+        digits = ""
+        for char in piece:
+            if not char.isdigit():
+                break
+            digits += char
+        if not digits:
+            break
+        parts.append(int(digits))
+        if len(digits) < len(piece):
+            break
+    return tuple(parts)
+
+
+def physics_versions() -> dict[str, str | None]:
+    """Installed versions of brax, mujoco and mujoco-mjx (None where missing)."""
+    from importlib import metadata
+
+    found: dict[str, str | None] = {}
+    for name in ("brax", "mujoco", "mujoco-mjx"):
+        try:
+            found[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            found[name] = None
+    return found
+
+
+def check_physics_stack(versions: dict[str, str | None] | None = None) -> None:
+    """Raise a clear error when brax and mujoco are a pair that cannot work.
+
+    brax 0.14's MJCF loader reads ``MjModel`` fields (``geom_solmix``) that
+    mujoco 4 removed, so any mujoco >= 4 under brax < 0.15 fails deep in
+    brax with an ``AttributeError``; mujoco and mujoco-mjx of different
+    releases disagree on the model layout. ``versions`` defaults to what is
+    installed (``physics_versions()``).
+    """
+    versions = physics_versions() if versions is None else versions
+    brax, mujoco, mjx = versions.get("brax"), versions.get("mujoco"), versions.get("mujoco-mjx")
+    found = f"found brax {brax}, mujoco {mujoco}, mujoco-mjx {mjx}"
+    fix = f"supported: {SUPPORTED_PHYSICS}; e.g. pip install 'mujoco>=3.17,<4' 'mujoco-mjx>=3.17,<4'"
+    if brax is None or mujoco is None or mjx is None:
+        raise ImportError(f"envs.make('swarm') needs brax and mujoco: {found}; {fix}")
+    brax_v, mujoco_v, mjx_v = map(_version_tuple, (brax, mujoco, mjx))
+    if mujoco_v >= (4,) and brax_v < (0, 15):
+        raise ImportError(f"envs.make('swarm'): brax {brax} cannot load models with "
+                          f"mujoco {mujoco} (mujoco 4 removed fields brax 0.14 reads); "
+                          f"{found}; {fix}")
+    if brax_v < (0, 14, 2):
+        raise ImportError(f"envs.make('swarm'): brax {brax} is older than the tested "
+                          f"0.14.2; {found}; {fix}")
+    if mujoco_v[:2] != mjx_v[:2]:
+        raise ImportError(f"envs.make('swarm'): mujoco {mujoco} and mujoco-mjx {mjx} are "
+                          f"different releases; {found}; {fix}")
+
+
 def _load_brax():
     """Import brax quietly: mujoco.mjx prints to stdout when warp is missing,
     and brax warns that its pipelines are in maintenance mode."""
+    check_physics_stack()
     with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         from brax.io import mjcf
@@ -212,6 +275,7 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
 
     def __post_init__(self):
         where = "envs.make('swarm')"
+        check_physics_stack()
         for name, low in (("num_robots", 2), ("neighbours", 1)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < low:

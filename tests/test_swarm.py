@@ -242,3 +242,29 @@ def test_shipped_references_match_the_current_swarm():
     env, params = envs.make("swarm", num_robots=5)
     assert reference_path(env, params).endswith("swarm_num_robots5.npz")
     assert load_reference(env, params, cache_dir="/nonexistent") is None
+
+
+# ----------------------------------------------------------- physics stack
+
+
+@pytest.mark.parametrize("versions, match", [
+    ({"brax": "0.14.2", "mujoco": "4.1.0", "mujoco-mjx": "4.1.0"},
+     r"brax 0\.14\.2 cannot load models with mujoco 4\.1\.0.*supported: brax >=0\.14\.2,<0\.15"),
+    ({"brax": "0.14.2", "mujoco": "3.17.0", "mujoco-mjx": "4.1.0"},
+     r"mujoco 3\.17\.0 and mujoco-mjx 4\.1\.0 are different releases"),
+    ({"brax": "0.12.1", "mujoco": "3.17.0", "mujoco-mjx": "3.17.0"},
+     r"brax 0\.12\.1 is older than the tested 0\.14\.2"),
+    ({"brax": None, "mujoco": "3.17.0", "mujoco-mjx": "3.17.0"},
+     r"needs brax and mujoco: found brax None"),
+])
+def test_incompatible_physics_stack_names_both_versions(versions, match):
+    from envs.swarm import check_physics_stack
+    with pytest.raises(ImportError, match=match):
+        check_physics_stack(versions)
+
+
+def test_supported_physics_stack_passes_and_is_installed():
+    from envs.swarm import check_physics_stack, physics_versions
+    check_physics_stack({"brax": "0.14.2", "mujoco": "3.17.0", "mujoco-mjx": "3.17.0"})
+    check_physics_stack({"brax": "0.15.0", "mujoco": "4.1.0", "mujoco-mjx": "4.1.0"})
+    check_physics_stack(physics_versions())  # what this environment runs the suite on
