@@ -1,6 +1,8 @@
 """Check the paper's claims (SPEC §7) against the studies' CSVs.
 
     python benchmarks/claims.py [--fig2 results/fig2/results.csv] [--fig3 results/fig3/results.csv]
+    python benchmarks/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 40]
+    python benchmarks/claims.py --update README.md docs/*.md [--block fig2] [--check]
 
 Reads the tidy results of ``fig2_cancer.py`` and ``fig3_mountain_car.py`` and
 prints, for each claim, the numbers that decide it:
@@ -16,6 +18,10 @@ stays within one standard error of B's mean (or below it) up to the end.
 "Optimal" is compared with the cached reference policy (the expert IRL
 imitates, found by a long search on the true objective): its value is
 printed beside.
+
+``--markdown`` prints a study's tables from its ``results.csv`` instead, and
+``--update`` regenerates the marked tables of the README and the docs pages
+(``benchmarks/tables.py``; docs/tables.md).
 """
 
 import argparse
@@ -27,6 +33,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import numpy as np  # noqa: E402
 
 from april_jax import report  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import tables  # noqa: E402
 
 
 def _stats(c, t):
@@ -129,11 +138,49 @@ def mountain_car(curves):
             print(_line("CMA-ES", cma, t, 1000))
 
 
+def _tables(args) -> int:
+    """``--markdown`` / ``--update``: print or regenerate tables; the exit status."""
+    if args.markdown:
+        print(tables.markdown(tables.load(args.markdown), settings=args.settings,
+                              methods=args.methods, queries=args.queries))
+        return 0
+    found, stale = set(), []
+    for page in args.update:
+        r = tables.update(page, args.block, check=args.check, root=args.root)
+        found.update(r.changed + r.unchanged + [n for n, _ in r.skipped])
+        for n in r.changed:
+            print(f"{page}: {n} {'is stale' if args.check else 'regenerated'}")
+        for n in r.unchanged:
+            print(f"{page}: {n} up to date")
+        for n, why in r.skipped:
+            print(f"{page}: {n} skipped ({why})")
+        stale += r.changed
+    missing = sorted(set(args.block or ()) - found)
+    if missing:
+        print(f"claims: no block named {', '.join(missing)} in {', '.join(args.update)}")
+        return 2
+    return 1 if args.check and stale else 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fig2", default="results/fig2/results.csv")
     ap.add_argument("--fig3", default="results/fig3/results.csv")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--markdown", metavar="RESULTS",
+                      help="print the tables of a results folder (or its results.csv)")
+    mode.add_argument("--update", nargs="+", metavar="PAGE",
+                      help="regenerate the marked tables of these pages in place")
+    tables.add_table_arguments(ap)
+    ap.add_argument("--block", nargs="+", help="with --update: only these blocks")
+    ap.add_argument("--check", action="store_true",
+                    help="with --update: write nothing, exit 1 if a table is stale")
+    ap.add_argument("--root", default=tables.ROOT,
+                    help="with --update: the folder the blocks' results paths are relative "
+                         "to (default: the repository root)")
     args = ap.parse_args(argv)
+    if args.markdown or args.update:
+        return _tables(args)
     if os.path.exists(args.fig2):
         cancer(report.read_csv(args.fig2))
     else:
@@ -142,7 +189,8 @@ def main(argv=None):
         mountain_car(report.read_csv(args.fig3))
     else:
         print(f"claims: no {args.fig3} (run benchmarks/fig3_mountain_car.py)")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,0 +1,215 @@
+"""Markdown tables of the studies, generated from their ``results.csv``.
+
+    python benchmarks/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 15 40]
+    python benchmarks/claims.py --update README.md docs/*.md [--block fig2] [--check]
+
+``--markdown`` prints the tables of one study (a results folder or its CSV).
+``--update`` rewrites, in place, every block of a page marked
+
+    <!-- begin: NAME | RESULTS [--settings ...] [--methods ...] [--queries ...] -->
+    ...
+    <!-- end: NAME -->
+
+with the table those arguments give, so a table in the docs cannot drift
+from its data (docs/tables.md). The task of a curve is read from its setting:
+a noise level or ``cancer …`` is cancer, ``mountain_car …`` mountain car,
+``aggregation`` / ``dispersion`` the swarm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+import shlex
+from typing import NamedTuple, Sequence
+
+import numpy as np
+
+from april_jax import report
+
+__all__ = ["Block", "UpdateResult", "add_table_arguments", "blocks", "load", "markdown",
+           "swarm_table", "task_of", "update"]
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+"""The repository root: a block's results path is relative to it."""
+
+SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
+"""As :data:`april_jax.studies.SUCCESS` (reached the top; M + W < 0.1)."""
+
+SWARM_TARGETS = ("aggregation", "dispersion")
+
+
+def task_of(setting: str) -> str:
+    """``"cancer"``, ``"mountain_car"`` or ``"swarm"`` for a CSV ``setting``."""
+    s = str(setting)
+    if s in SWARM_TARGETS:
+        return "swarm"
+    if s == "mountain_car" or s.startswith("mountain_car "):
+        return "mountain_car"
+    if s.startswith("cancer"):
+        return "cancer"
+    try:
+        float(s)
+    except ValueError:
+        raise ValueError(f"tables: cannot tell the task of setting {s!r} (a noise level, "
+                         f"'cancer …', 'mountain_car …', 'aggregation' or 'dispersion')") from None
+    return "cancer"
+
+
+def load(path: str) -> list[report.Curve]:
+    """The curves of a results folder (its ``results.csv``) or of a CSV file."""
+    if os.path.isdir(path):
+        path = os.path.join(path, "results.csv")
+    return report.read_csv(path)
+
+
+def _signed(x: float) -> str:
+    return f"{x:.3f}".replace("-", "\u2212")
+
+
+def swarm_table(curves: Sequence[report.Curve], queries: Sequence[int]) -> str:
+    """Mean ± standard error (median) at each query count, three decimals."""
+    lines = ["| target | method | " + " | ".join(f"{t} queries" for t in queries) + " |",
+             "|---|---|" + "---|" * len(queries)]
+    for c in curves:
+        cells = []
+        for t in queries:
+            v = c.value[:, t - 1]
+            se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
+            cells.append(f"{_signed(v.mean())} ± {_signed(se)} ({_signed(np.median(v))})")
+        lines.append(f"| {c.setting} | {c.method} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None = None,
+             methods: Sequence[str] | None = None,
+             queries: Sequence[int] | None = None) -> str:
+    """The markdown tables of ``curves``: one per task, in the curves' order.
+
+    Cancer and mountain car get :func:`april_jax.report.summary_table` (what
+    the study scripts print; cancer with its survival rate), the swarm
+    :func:`swarm_table`. ``settings`` / ``methods`` keep only those curves;
+    ``queries`` are the columns (default 5, 10, 15, 20, 25, 30, 40, as far as
+    the curves go). Raises ``ValueError`` when nothing is left or a query
+    count is out of range.
+    """
+    keep = [c for c in curves
+            if (settings is None or c.setting in settings)
+            and (methods is None or c.method in methods)]
+    if not keep:
+        raise ValueError(f"tables: no curve left (settings {settings}, methods {methods}); "
+                         f"the file has {sorted({(c.method, c.setting) for c in curves})}")
+    groups: dict[str, list[report.Curve]] = {}
+    for c in keep:
+        groups.setdefault(task_of(c.setting), []).append(c)
+    out = []
+    for task, group in groups.items():
+        points = min(c.points for c in group)
+        ts = list(queries) if queries else report.checkpoints(points) or [points]
+        bad = [t for t in ts if not 1 <= t <= points]
+        if bad:
+            raise ValueError(f"tables: queries {bad} outside 1..{points}")
+        if task == "swarm":
+            out.append(swarm_table(group, ts))
+        else:
+            extra = "survival" if any("survival" in c.extras for c in group) else None
+            out.append(report.summary_table(group, SUCCESS[task], wanted=ts, extra=extra))
+    return "\n\n".join(out)
+
+
+def add_table_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options that pick a table: ``--settings``, ``--methods``, ``--queries``."""
+    ap.add_argument("--settings", nargs="+", help="keep these settings (e.g. 0 0.1, mountain_car)")
+    ap.add_argument("--methods", nargs="+", help="keep these methods (e.g. APRIL CMA-ES)")
+    ap.add_argument("--queries", type=int, nargs="+", help="columns (default 5 10 15 20 25 30 40)")
+
+
+class Block(NamedTuple):
+    """A generated block of a page: its name, its arguments, and where its body is."""
+    name: str
+    args: str
+    start: int
+    end: int
+
+
+_BEGIN = re.compile(r"<!-- begin: (?P<name>[\w.-]+) \| (?P<args>[^\n]*?) -->\n")
+
+
+def blocks(text: str) -> list[Block]:
+    """The marked blocks of ``text`` (body between the begin line and the end marker).
+
+    Markers inside fenced code blocks are examples, not blocks. Raises
+    ``ValueError`` for a begin marker without its end, or a name used twice.
+    """
+    fences = [m.start() for m in re.finditer(r"^```", text, re.M)]
+    out, seen = [], set()
+    for m in _BEGIN.finditer(text):
+        if sum(f < m.start() for f in fences) % 2:  # inside a fenced code block: an example
+            continue
+        name = m.group("name")
+        if name in seen:
+            raise ValueError(f"tables: block {name!r} appears twice")
+        seen.add(name)
+        end = text.find(f"<!-- end: {name} -->", m.end())
+        if end < 0:
+            raise ValueError(f"tables: block {name!r} has no '<!-- end: {name} -->'")
+        out.append(Block(name, m.group("args"), m.end(), end))
+    return out
+
+
+class UpdateResult(NamedTuple):
+    """What :func:`update` did to one page: block names changed, unchanged,
+    and skipped (``(name, reason)``: no results file here)."""
+    path: str
+    changed: list
+    unchanged: list
+    skipped: list
+
+
+def _block_table(args: str, root: str) -> str:
+    ap = argparse.ArgumentParser(prog="block", add_help=False, exit_on_error=False)
+    ap.add_argument("results")
+    add_table_arguments(ap)
+    try:
+        a = ap.parse_args(shlex.split(args))
+    except (argparse.ArgumentError, SystemExit) as err:
+        raise ValueError(f"tables: bad block arguments {args!r}: {err}") from None
+    path = os.path.join(root, a.results)
+    return markdown(load(path), settings=a.settings, methods=a.methods, queries=a.queries)
+
+
+def _results_file(args: str, root: str) -> str:
+    first = shlex.split(args)[0]
+    path = os.path.join(root, first)
+    return os.path.join(path, "results.csv") if not path.endswith(".csv") else path
+
+
+def update(path: str, names: Sequence[str] | None = None, *, check: bool = False,
+           root: str = ROOT) -> UpdateResult:
+    """Regenerate the marked blocks of the page ``path`` (all, or those in ``names``).
+
+    A block whose results file is missing is skipped. With ``check`` nothing is
+    written (``changed`` then lists the stale blocks). The page is rewritten
+    atomically, and only when a block changed.
+    """
+    with open(path, encoding="utf-8") as f:
+        text = f.read()
+    changed, unchanged, skipped = [], [], []
+    pieces, pos = [], 0
+    for b in blocks(text):
+        if names is not None and b.name not in names:
+            continue
+        csv_path = _results_file(b.args, root)
+        if not os.path.exists(csv_path):
+            skipped.append((b.name, f"no {os.path.relpath(csv_path, root)}"))
+            continue
+        new = _block_table(b.args, root) + "\n"
+        (unchanged if new == text[b.start:b.end] else changed).append(b.name)
+        pieces += [text[pos:b.start], new]
+        pos = b.end
+    pieces.append(text[pos:])
+    if changed and not check:
+        report.write_text_atomic(path, "".join(pieces))
+    return UpdateResult(path, changed, unchanged, skipped)

@@ -1,0 +1,260 @@
+"""The generated result tables (benchmarks/tables.py via benchmarks/claims.py).
+
+Each table is built from a small synthetic results.csv and read back; its
+numbers are checked against statistics computed here in plain Python
+(statistics module), not with the code that made the table.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import math
+import os
+import random
+import re
+import statistics
+
+import pytest
+
+BENCH = os.path.join(os.path.dirname(__file__), "..", "benchmarks")
+
+
+def _module(name):
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", os.path.join(BENCH, f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+claims = _module("claims")
+tables = claims.tables
+
+RUNS, ITERS = 5, 12
+
+
+def _write(path, rows, extra=()):
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "setting", "run", "iteration", "value", *extra])
+        for r in rows:
+            w.writerow(r)
+
+
+def _synthetic(folder):
+    """Cancer (two noise levels, with survival) and mountain car in one file, as
+    the ablations write; returns {(method, setting): {"value": [[...]], "survival": ...}}."""
+    rng = random.Random(0)
+    data, rows = {}, []
+    for setting in ("0", "0.1", "mountain_car"):
+        for method in ("APRIL", "CMA-ES"):
+            value = [[0.0] * ITERS for _ in range(RUNS)]
+            surv = [[0.0] * ITERS for _ in range(RUNS)]
+            for r in range(RUNS):
+                for t in range(ITERS):
+                    if setting == "mountain_car":
+                        v = float(rng.choice([1000, rng.randint(100, 400)]))
+                    else:  # a few successes (M + W < 0.1), mostly not
+                        v = round(rng.choice([0.05, rng.uniform(0.5, 7.0)]), 4)
+                    value[r][t] = v
+                    surv[r][t] = round(rng.uniform(0, 1), 3)
+                    rows.append([method, setting, r, t + 1, v]
+                                + ([] if setting == "mountain_car" else [surv[r][t]]))
+            data[(method, setting)] = {"value": value,
+                                       "survival": None if setting == "mountain_car" else surv}
+    # mountain car rows have an empty survival cell, as report.write_csv leaves it
+    rows = [r + [""] * (6 - len(r)) for r in rows]
+    os.makedirs(folder, exist_ok=True)
+    _write(os.path.join(folder, "results.csv"), rows, extra=("survival",))
+    return data
+
+
+def _swarm(folder):
+    rng = random.Random(1)
+    data, rows = {}, []
+    for target, sign in (("aggregation", 1), ("dispersion", -1)):
+        for method in ("random policies, best shown", "APRIL"):
+            value = [[sign * round(rng.uniform(0.2, 5.0), 5) for _ in range(ITERS)]
+                     for _ in range(RUNS)]
+            for r in range(RUNS):
+                for t in range(ITERS):
+                    rows.append([method, target, r, t + 1, value[r][t]])
+            data[(method, target)] = value
+    os.makedirs(folder, exist_ok=True)
+    _write(os.path.join(folder, "results.csv"), rows)
+    return data
+
+
+def _rows(md):
+    """Markdown table lines -> (header cells, [cells...])."""
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines]
+    assert set(lines[1]) <= set("|-"), lines[1]
+    return cells[0], cells[2:]
+
+
+def _num(s):
+    return float(s.replace("\u2212", "-"))
+
+
+def _close(printed, exact, sig=3):
+    """``printed`` is ``exact`` shown to ``sig`` significant digits (or 2 below 0.01)."""
+    if abs(exact) < 0.01:
+        return math.isclose(printed, exact, abs_tol=5e-4)
+    return math.isclose(printed, exact, rel_tol=0.5 * 10 ** (1 - sig) * 1.01, abs_tol=1e-12)
+
+
+def _stats(col):
+    mean = statistics.fmean(col)
+    se = statistics.stdev(col) / math.sqrt(len(col))
+    return mean, se, statistics.median(col)
+
+
+CELL = re.compile(r"^(\S+) ± (\S+) \(med (\S+); succ (\S+)(?:; survival (\S+))?\)$")
+
+
+def test_summary_tables_match_plain_python(tmp_path):
+    data = _synthetic(str(tmp_path / "abl"))
+    md = tables.markdown(tables.load(str(tmp_path / "abl")), queries=[1, 5, 12])
+    parts = md.split("\n\n")
+    assert len(parts) == 2  # one table per task: cancer, then mountain car
+    seen = set()
+    for part in parts:
+        head, body = _rows(part)
+        assert head == ["method", "setting", "1 queries", "5 queries", "12 queries"]
+        for cells in body:
+            method, setting = cells[:2]
+            d = data[(method, setting)]
+            threshold = 1000.0 if setting == "mountain_car" else 0.1
+            for t, cell in zip((1, 5, 12), cells[2:]):
+                m = CELL.match(cell)
+                assert m, cell
+                col = [d["value"][r][t - 1] for r in range(RUNS)]
+                mean, se, med = _stats(col)
+                assert _close(float(m[1]), mean) and _close(float(m[2]), se), (cell, mean, se)
+                assert _close(float(m[3]), med), (cell, med)
+                succ = sum(v < threshold for v in col) / RUNS
+                assert float(m[4]) == pytest.approx(succ, abs=0.005)
+                if d["survival"] is None:
+                    assert m[5] is None
+                else:
+                    surv = statistics.fmean(d["survival"][r][t - 1] for r in range(RUNS))
+                    assert float(m[5]) == pytest.approx(surv, abs=0.005)
+            seen.add((method, setting))
+    assert seen == set(data)
+
+
+def test_filters_and_default_columns(tmp_path):
+    _synthetic(str(tmp_path / "abl"))
+    curves = tables.load(str(tmp_path / "abl" / "results.csv"))
+    md = tables.markdown(curves, settings=["0"], methods=["CMA-ES"])
+    head, body = _rows(md)
+    assert "\n\n" not in md
+    assert head[2:] == ["5 queries", "10 queries"]  # the checkpoints within 12 iterations
+    assert [c[:2] for c in body] == [["CMA-ES", "0"]]
+    with pytest.raises(ValueError, match="no curve left"):
+        tables.markdown(curves, settings=["0.7"])
+    with pytest.raises(ValueError, match="outside"):
+        tables.markdown(curves, queries=[13])
+
+
+def test_swarm_table_matches_plain_python(tmp_path):
+    data = _swarm(str(tmp_path / "swarm"))
+    md = tables.markdown(tables.load(str(tmp_path / "swarm")), queries=[2, 12])
+    head, body = _rows(md)
+    assert head == ["target", "method", "2 queries", "12 queries"]
+    assert [(c[1], c[0]) for c in body] == list(data)
+    for cells in body:
+        value = data[(cells[1], cells[0])]
+        for t, cell in zip((2, 12), cells[2:]):
+            m = re.match(r"^(\S+) ± (\S+) \((\S+)\)$", cell)
+            assert m, cell
+            mean, se, med = _stats([value[r][t - 1] for r in range(RUNS)])
+            for printed, exact in zip(m.groups(), (mean, se, med)):
+                assert abs(_num(printed) - exact) <= 5e-4 + 1e-12, (cell, exact)
+            if cells[0] == "dispersion":
+                assert cell.startswith("\u2212")  # typographic minus, as the docs show
+
+
+def test_task_of():
+    assert [tables.task_of(s) for s in ("0", "0.05", "cancer flip 0.1", "mountain_car",
+                                        "mountain_car boltzmann 20", "dispersion")] == [
+        "cancer", "cancer", "cancer", "mountain_car", "mountain_car", "swarm"]
+    with pytest.raises(ValueError, match="task"):
+        tables.task_of("pendulum")
+
+
+PAGE = """# A page
+
+Text before, kept as it is.
+
+<!-- begin: cancer | abl --settings 0 --queries 5 10 -->
+| stale | table |
+<!-- end: cancer -->
+
+Between the blocks.
+
+```
+<!-- begin: example | nowhere -->
+an example in a code fence is not a block
+```
+
+<!-- begin: gone | missing-study -->
+| kept |
+<!-- end: gone -->
+Text after.
+"""
+
+
+def test_update_rewrites_only_the_blocks(tmp_path):
+    _synthetic(str(tmp_path / "abl"))
+    page = tmp_path / "page.md"
+    page.write_text(PAGE, encoding="utf-8")
+    r = tables.update(str(page), check=True, root=str(tmp_path))
+    assert r.changed == ["cancer"] and r.skipped[0][0] == "gone"
+    assert page.read_text(encoding="utf-8") == PAGE  # --check writes nothing
+
+    r = tables.update(str(page), root=str(tmp_path))
+    assert r.changed == ["cancer"] and r.unchanged == [] and [n for n, _ in r.skipped] == ["gone"]
+    text = page.read_text(encoding="utf-8")
+    want = tables.markdown(tables.load(str(tmp_path / "abl")), settings=["0"], queries=[5, 10])
+    begin = "<!-- begin: cancer | abl --settings 0 --queries 5 10 -->\n"
+    assert begin + want + "\n<!-- end: cancer -->" in text
+    # everything outside the regenerated block is byte for byte the same
+    a, b = PAGE.index(begin) + len(begin), PAGE.index("<!-- end: cancer -->")
+    assert text == PAGE[:a] + want + "\n" + PAGE[b:]
+    assert not [f for f in os.listdir(tmp_path) if f.startswith(".tmp-")]
+
+    r = tables.update(str(page), root=str(tmp_path))
+    assert r.changed == [] and r.unchanged == ["cancer"]
+
+
+def test_update_refuses_broken_markers(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("<!-- begin: x | abl -->\n| a |\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="no '<!-- end: x -->'"):
+        tables.update(str(page), root=str(tmp_path))
+    page.write_text("<!-- begin: x | abl -->\n<!-- end: x -->\n"
+                    "<!-- begin: x | abl -->\n<!-- end: x -->\n", encoding="utf-8")
+    with pytest.raises(ValueError, match="twice"):
+        tables.update(str(page), root=str(tmp_path))
+
+
+def test_command_line(tmp_path, capsys):
+    data = _synthetic(str(tmp_path / "abl"))
+    assert claims.main(["--markdown", str(tmp_path / "abl"), "--settings", "mountain_car",
+                        "--queries", "12"]) == 0
+    head, body = _rows(capsys.readouterr().out)
+    assert head == ["method", "setting", "12 queries"]
+    col = [data[("APRIL", "mountain_car")]["value"][r][11] for r in range(RUNS)]
+    assert _close(float(CELL.match(body[0][2])[1]), statistics.fmean(col))
+
+    page = tmp_path / "page.md"
+    page.write_text(PAGE, encoding="utf-8")
+    assert claims.main(["--root", str(tmp_path), "--update", str(page), "--check"]) == 1
+    assert claims.main(["--root", str(tmp_path), "--update", str(page)]) == 0
+    assert claims.main(["--root", str(tmp_path), "--update", str(page), "--check"]) == 0
+    assert claims.main(["--root", str(tmp_path), "--update", str(page), "--block", "nosuch"]) == 2
+    out = capsys.readouterr().out
+    assert "cancer is stale" in out and "cancer regenerated" in out and "cancer up to date" in out
+    assert "gone skipped" in out and "no block named nosuch" in out
