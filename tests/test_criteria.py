@@ -115,3 +115,85 @@ def test_queue_method_equals_chunked():
         criteria.aeus(r, cands, warm="cold")
     with pytest.raises(ValueError, match="method must be 'chunked' or 'queue'"):
         criteria.aeus(r, cands, method="fast")
+
+
+# ----- AEUS against cvxpy and Eq. (ct) written out -------------------------
+
+#: Float32 allowance on top of the gap tolerance: F, the gap (a sum of
+#: non-negative float32 terms over t ≤ 16 rows) and ⟨w, u⟩ / F are rounded to
+#: float32, ~1e-5 relative (about 80 ulps) at these sizes.
+_FLOAT32 = 1e-5
+
+
+_add = jax.jit(A.add)
+
+
+def _cvxpy_primal(rows, C=100.0):
+    """w* and F* of (P) by cvxpy + Clarabel in float64 (the primal form, no dual)."""
+    cp = pytest.importorskip("cvxpy")
+    w = cp.Variable(rows.shape[1])
+    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(w) + C * cp.sum(cp.pos(1 - rows @ w))))
+    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    assert problem.status == cp.OPTIMAL, problem.status
+    return np.asarray(w.value), float(problem.value)
+
+
+def _archive_and_its_rows(rng, n, dim):
+    """A Ranking from n demonstrations and, kept by hand (SPEC §1), its rows and u_best."""
+    us = rng.dirichlet(np.ones(dim), n).astype(np.float32)
+    wins = rng.random(n) < 0.5
+    r = A.init_ranking(n + 1, dim)
+    rows, best = [], 0
+    for i in range(n):
+        r = _add(r, jnp.asarray(us[i]), jnp.bool_(wins[i]))
+        if i == 0:
+            continue
+        a, b = (i, best) if wins[i] else (best, i)
+        rows.append(us[a].astype(np.float64) - us[b])
+        best = i if wins[i] else best
+    assert int(r.n_constraints) == n - 1 and int(r.best) == best
+    return r, np.array(rows), us[best].astype(np.float64)
+
+
+@pytest.mark.parametrize("n, pad, method, warm", [
+    (6, 0, "chunked", "archive"), (12, 5, "queue", "path")])
+def test_aeus_equals_cvxpy_and_eq_ct_within_the_gap_tolerance(n, pad, method, warm):
+    """AEUS on a non-empty archive against an oracle that shares no code with it.
+
+    The oracle solves both pair problems — archive + ``u ≻ u_best`` and archive +
+    ``u_best ≻ u`` — with cvxpy in float64 and evaluates Eq. (ct),
+    ``⟨w+, u⟩/F(w+) + ⟨w−, u_best⟩/F(w−)``, in NumPy.
+
+    The tolerance is what the solver's stopping test guarantees. It stops at a
+    duality gap ``g ≤ τ·F̂`` (τ = ``ranksvm.DEFAULT_TOL``), so
+    ``F* ≤ F̂ ≤ F* + g`` and, F being 1-strongly convex, ``‖ŵ − w*‖ ≤ √(2g)``.
+    Each of the two terms ``⟨w, x⟩/F`` (x = u for w+, u_best for w−) is then off by at most
+    ``‖x‖·√(2τ/F*) + |⟨w*, x⟩|·τ/F*``; their sum bounds each trajectory's error.
+    The objectives themselves are checked at the tolerance, ``0 ≤ F̂ − F* ≤ τ·F̂``.
+    """
+    rng = np.random.default_rng(n)
+    dim = 10
+    r, rows, u_best = _archive_and_its_rows(rng, n, dim)
+    big = dim + pad  # candidates with private dimensions, where archived vectors are 0
+    rows, u_best = np.pad(rows, ((0, 0), (0, pad))), np.pad(u_best, (0, pad))
+    cands = rng.dirichlet(np.ones(big), (4, 3)).astype(np.float32)
+    got = criteria.aeus(r, jnp.asarray(cands), method=method, warm=warm)
+    assert bool(jnp.all(got.converged))
+    tau = ranksvm.DEFAULT_TOL + _FLOAT32
+
+    pair = jax.vmap(lambda u: ranksvm.solve_pair(r.rows(big), r.mask, r.alpha, u - r.best_vector(big),
+                                                 warm=warm))(jnp.asarray(cands.reshape(-1, big)))
+    expect, bound = np.zeros(cands.shape[:2]), np.zeros(cands.shape[:2])
+    for j, u in enumerate(cands.reshape(-1, big).astype(np.float64)):
+        w_plus, f_plus = _cvxpy_primal(np.vstack([rows, u - u_best]))
+        w_minus, f_minus = _cvxpy_primal(np.vstack([rows, u_best - u]))
+        expect.flat[j] = w_plus @ u / f_plus + w_minus @ u_best / f_minus  # Eq. (ct)
+        bound.flat[j] = sum(np.linalg.norm(x) * np.sqrt(2 * tau / f) + abs(w @ x) * tau / f
+                            for w, x, f in ((w_plus, u, f_plus), (w_minus, u_best, f_minus)))
+        for part, f_star in ((pair.plus, f_plus), (pair.minus, f_minus)):
+            f_hat = float(part.objective[j])
+            assert -_FLOAT32 * f_star <= f_hat - f_star <= tau * f_hat, (j, f_hat, f_star)
+    err = np.abs(np.asarray(got.per_trajectory, np.float64) - expect)
+    assert np.all(err <= bound), (err / bound).max()
+    np.testing.assert_array_less(err.mean(-1), bound.mean(-1))
+    np.testing.assert_allclose(got.value, expect.mean(-1), rtol=0, atol=float(bound.max()))
