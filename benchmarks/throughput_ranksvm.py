@@ -65,8 +65,26 @@ def parse_args(argv=None):
                    help="problems jaxopt BoxCDQP is timed on (it is ~20x slower)")
     p.add_argument("--skip-jaxopt", action="store_true")
     p.add_argument("--devices", type=int, default=2, help="host devices for the sharded run (0 to skip)")
+    p.add_argument("--cases", default=DEFAULT_CASES,
+                   help="recorded AEUS pair cases (benchmarks/pair_cases.py; recorded here if missing)")
+    p.add_argument("--record", action="store_true", help="record the pair cases in this process")
+    p.add_argument("--save-cases", default=None, help="with --record: save the cases here")
+    p.add_argument("--only-recorded", action="store_true",
+                   help="only the headline: AEUS pairs on the recorded archives")
+    p.add_argument("--quick", action="store_true",
+                   help="smaller batches, no two-device run, half the recorded archives")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.quick:
+        for name, value in QUICK.items():
+            if getattr(args, name) == p.get_default(name):
+                setattr(args, name, value)
+    return args
+
+
+#: --quick's defaults (flags given explicitly win)
+QUICK = {"problems": 2000, "pairs": 2000, "cvxpy_problems": 100, "cvxpy_pairs": 20, "jaxopt_problems": 500,
+         "repeats": 2, "devices": 0}
 
 
 # --------------------------------------------------------------------------- #
@@ -278,6 +296,265 @@ def jaxopt_solver(args, tol):
 
 
 # --------------------------------------------------------------------------- #
+# AEUS pairs on recorded archives: every contender on the same problems.
+# --------------------------------------------------------------------------- #
+
+DEFAULT_CASES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "pair_cases.npz")
+#: a cvxpy setting is a baseline only if its objectives are within this of Clarabel's
+#: (or as close as ours, if ours are further off)
+PAIR_ACCURACY = 1e-4
+#: ours must agree with Clarabel to this before any speed is reported
+PAIR_CHECK = 1e-3
+
+
+def load_cases(args):
+    """The recorded pair cases (``benchmarks/pair_cases.py``) and where they came from."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import pair_cases
+
+    if args.record or not os.path.exists(args.cases):
+        why = "--record" if args.record else f"{args.cases} not found"
+        print(f"# recording pair cases ({why}{', --quick' if args.quick else ''}):")
+        t0 = time.perf_counter()
+        cases = pair_cases.record(quick=args.quick, seed=args.seed, log=print)
+        print(f"# recorded in {time.perf_counter() - t0:.0f} s")
+        if args.save_cases:
+            pair_cases.save(args.save_cases, cases)
+            print(f"# saved to {args.save_cases}")
+        origin = "recorded in this process"
+    else:
+        cases = pair_cases.load(args.cases)
+        origin = f"loaded from {os.path.relpath(args.cases)}"
+        if args.quick:  # every group, half of its archives
+            keep = []
+            for g in dict.fromkeys(c.group for c in cases):
+                cs = [c for c in cases if c.group == g]
+                keep += cs[1::2] if len(cs) > 1 else cs
+            cases = keep
+            origin += " (--quick: half of each group's archives)"
+    for line in pair_cases.summary(cases):
+        print(f"#   {line}")
+    return cases, origin
+
+
+def _family(case):
+    """Cases of one family are padded to one shape (one compile): the APRIL envs, and Fig. 1."""
+    return "fig1" if case.group.startswith("fig1") else "april"
+
+
+def _padded_case(case, t, dim, n):
+    """A case's arrays zero-padded to ``t`` rows (masked), ``dim`` columns and ``n`` candidates.
+
+    Zero columns and masked rows change no problem; padded candidates lie past ``count``
+    and are not solved.
+    """
+    t0, d0 = case.rows.shape
+    new = np.zeros((n, dim), np.float32)
+    new[: len(case.candidates), :d0] = case.candidates - case.u_best[None]
+    return (np.pad(case.rows, ((0, t - t0), (0, dim - d0))), np.pad(case.mask, (0, t - t0)),
+            np.pad(case.alpha, (0, t - t0)), new, np.int32(len(case.candidates)))
+
+
+def ours_on_cases(cases, C, tol, repeats, variants=("path", "path, lax.map", "queue")):
+    """april-jax on every case: objectives (every case's plus problems, then every minus) and timings.
+
+    ``path`` / ``queue``: ``solve_pairs(warm="path")`` / ``(warm="archive")``, one jitted
+    call per archive (as a user scoring one archive's candidates calls it); ``path, lax.map``:
+    one jitted call per family of archives, ``lax.map`` over them (as the loop maps over its
+    runs). Run time is the median of ``repeats`` passes over all cases after a first pass
+    (compile time: the first pass minus the median).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from april_jax import ranksvm
+
+    def one(warm):
+        def f(rows, mask, alpha, new, count):
+            p = ranksvm.solve_pairs(rows, mask, alpha, new, C, tol=tol, warm=warm, count=count)
+            return (p.plus.objective, p.minus.objective, p.plus.converged & p.minus.converged,
+                    p.plus.iterations, p.minus.iterations)
+        return f
+
+    fns = {"path": (one("path"), False), "queue": (one("archive"), False),
+           "path, lax.map": (lambda *xs: jax.lax.map(lambda x: one("path")(*x), xs), True)}
+    families = list(dict.fromkeys(_family(c) for c in cases))
+    order = [c for f in families for c in cases if _family(c) == f]
+    per_case, stacked = [], {}
+    for f in families:
+        cs = [c for c in order if _family(c) == f]
+        t = max(c.rows.shape[0] for c in cs)
+        dim = max(c.rows.shape[1] for c in cs)
+        n = padded(max(len(c.candidates) for c in cs), 8)
+        arrays = [_padded_case(c, t, dim, n) for c in cs]
+        per_case += [tuple(jnp.asarray(x) for x in xs) for xs in arrays]  # on the device before timing
+        stacked[f] = tuple(jnp.asarray(np.stack(x)) for x in zip(*arrays))
+    out = {}
+    for name in variants:
+        fn, mapped = jax.jit(fns[name][0]), fns[name][1]
+
+        def run_all():
+            if mapped:
+                return jax.block_until_ready([fn(*stacked[f]) for f in families])
+            return jax.block_until_ready([fn(*xs) for xs in per_case])
+
+        t0 = time.perf_counter()
+        res = run_all()
+        first = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = run_all()
+            times.append(time.perf_counter() - t0)
+        run_s = float(np.median(times))
+        if mapped:  # back to one tuple per case
+            res = [tuple(np.asarray(x)[i] for x in r) for r in res for i in range(np.shape(r[0])[0])]
+        fields = [[np.asarray(x)[: len(c.candidates)] for x in r] for c, r in zip(order, res)]
+        plus, minus, conv, ip, im = (list(x) for x in zip(*fields))
+        out[name] = {"compile_s": max(first - run_s, 0.0), "run_s": run_s, "best_s": min(times),
+                     "objective": np.concatenate(plus + minus),
+                     "converged": float(np.mean(np.concatenate(conv))),
+                     "iterations": np.concatenate(ip + im)}
+    return out, order
+
+
+PAIR_CVXPY_SETTINGS = {
+    "Clarabel": dict(solver="CLARABEL", warm_start=True),
+    "OSQP, warm-started": dict(solver="OSQP", warm_start=True),
+    "OSQP (eps 1e-6), warm-started": dict(solver="OSQP", warm_start=True, eps_abs=1e-6, eps_rel=1e-6,
+                                          max_iter=200_000),
+    "OSQP, cold": dict(solver="OSQP", warm_start=False),
+}
+
+
+def cvxpy_on_cases(cases, C, settings=PAIR_CVXPY_SETTINGS):
+    """cvxpy on every case, one problem at a time: (P) with the rows a ``cp.Parameter``.
+
+    Each setting has one problem per (real constraints t, D), canonicalised once before
+    the timing (cvxpy's compile time, reported apart), then re-filled with a case's rows
+    plus the new row. With ``warm_start=True`` cvxpy keeps the solver: OSQP starts from
+    the previous solution (a case's plus problems run in a row, then its minus problems)
+    and refactors only what changed; Clarabel reuses its workspace. The settings take
+    turns case by case, so a change in the machine's load falls on all of them.
+    Objectives in the order of :func:`ours_on_cases`: every case's plus problems, then
+    every case's minus problems.
+    """
+    import cvxpy as cp
+
+    problems = {name: {} for name in settings}
+
+    def problem(name, t, dim):
+        if (t, dim) not in problems[name]:
+            rows = cp.Parameter((t + 1, dim))
+            w = cp.Variable(dim)
+            problems[name][t, dim] = (rows, cp.Problem(cp.Minimize(
+                0.5 * cp.sum_squares(w) + C * cp.sum(cp.pos(1 - rows @ w)))))
+        return problems[name][t, dim]
+
+    out = {name: {"run_s": 0.0, "setup_s": 0.0, "plus": [], "minus": []} for name in settings}
+    for name, kw in settings.items():  # canonicalise every shape first
+        seen = set()
+        for c in cases:
+            a = c.rows[c.mask].astype(np.float64)
+            if a.shape in seen:
+                continue
+            seen.add(a.shape)
+            rows, prob = problem(name, *a.shape)
+            rows.value = np.vstack([a, c.candidates[0] - c.u_best])
+            t0 = time.perf_counter()
+            prob.solve(**kw)
+            out[name]["setup_s"] += time.perf_counter() - t0
+    for c in cases:
+        a = c.rows[c.mask].astype(np.float64)
+        new = c.candidates.astype(np.float64) - c.u_best.astype(np.float64)
+        for name, kw in settings.items():
+            rows, prob = problem(name, *a.shape)
+            t0 = time.perf_counter()
+            for sign in ("plus", "minus"):
+                vals = []
+                for d in new if sign == "plus" else -new:
+                    rows.value = np.vstack([a, d])
+                    vals.append(prob.solve(**kw))
+                    if prob.status not in ("optimal", "optimal_inaccurate"):
+                        raise RuntimeError(f"cvxpy {name} on {c.source}: status {prob.status}")
+                out[name][sign].append(np.asarray(vals))
+            out[name]["run_s"] += time.perf_counter() - t0
+    for r in out.values():
+        r["objective"] = np.concatenate(r.pop("plus") + r.pop("minus"))
+    return out
+
+
+def recorded_pairs(args, tol):
+    """The headline: AEUS pairs of recorded archives, april-jax against cvxpy on the same problems."""
+    print()
+    print("## AEUS pairs on recorded archives (the headline: the same problems for every contender)")
+    cases, origin = load_cases(args)
+    variants = ("path", "path, lax.map") if args.quick else ("path", "path, lax.map", "queue")
+    ours, cases = ours_on_cases(cases, args.C, tol, max(args.repeats, 3), variants)
+    n = len(ours["path"]["objective"])
+    print(f"# {len(cases)} archives, {n} pair problems ({n // 2} candidates x 2), {origin}")
+    cvx = cvxpy_on_cases(cases, args.C)
+    ref = cvx["Clarabel"]["objective"]
+    for r in ours.values():
+        r["err"] = rel_errors(r["objective"], ref)
+    for name, r in cvx.items():
+        r["err"] = rel_errors(r["objective"], ref) if name != "Clarabel" else (0.0, 0.0)
+    # The answers first: every contender against cvxpy + Clarabel, on every problem.
+    for name, r in ours.items():
+        print(f"check: april-jax {name}: objectives vs cvxpy + Clarabel on all {n} problems: "
+              f"rel err max {r['err'][0]:.1e}, median {r['err'][1]:.1e}; converged {r['converged']:.3f}")
+    for name, r in cvx.items():
+        if name != "Clarabel":
+            print(f"check: cvxpy + {name}: rel err vs Clarabel max {r['err'][0]:.1e}, median {r['err'][1]:.1e}")
+    worst = max(r["err"][0] for r in ours.values())
+    if worst > PAIR_CHECK:
+        raise SystemExit(f"april-jax's pair objectives differ from cvxpy + Clarabel's by up to {worst:.1e} "
+                         f"(> {PAIR_CHECK:g}): no speed is reported")
+    bar = max(PAIR_ACCURACY, ours["path"]["err"][0])
+    eligible = {k: v for k, v in cvx.items() if v["err"][0] <= bar}
+    base = min(eligible, key=lambda k: eligible[k]["run_s"])
+    base_rate = n / cvx[base]["run_s"]
+    print(f"baseline: the fastest cvxpy setting within {bar:.1e} of Clarabel (max rel err): {base}")
+    rows = []
+    for name, r in cvx.items():
+        rate = n / r["run_s"]
+        rows.append((f"cvxpy + {name}, rows as a `cp.Parameter`, 1 core", rate, r["err"],
+                     f"canonicalisation {r['setup_s']:.1f} s", "–"))
+        print(f"cvxpy + {name}: {rate:,.0f} problems/s ({1e6 / rate:,.0f} us/problem; one pass over all {n}, "
+              f"the settings taking turns by archive; "
+              f"canonicalisation and first solves {r['setup_s']:.1f} s apart)")
+    labels = {"path": "april-jax `solve_pairs(warm=\"path\")`, one call per archive",
+              "queue": "april-jax `solve_pairs(warm=\"archive\")`, one call per archive",
+              "path, lax.map": "april-jax `solve_pairs(warm=\"path\")`, `lax.map` over the archives (one call per shape)"}
+    for name, r in ours.items():
+        rate = n / r["run_s"]
+        it = r["iterations"]
+        rows.append((labels[name], rate, r["err"], f"compile {r['compile_s']:.1f} s",
+                     f"{it.mean():.1f} / {it.max()}"))
+        print(f"{labels[name]}: {rate:,.0f} problems/s ({1e6 / rate:,.1f} us/problem; median of "
+              f"{max(args.repeats, 3)} passes, best {n / r['best_s']:,.0f}; "
+              f"compile {r['compile_s']:.1f} s apart) = {rate / base_rate:,.0f}x cvxpy + {base}")
+    print()
+    print(f"AEUS pair problems of {len(cases)} recorded archives ({n} problems: "
+          + "; ".join(f"{g} {sum(2 * len(c.candidates) for c in cases if c.group == g)}"
+                      for g in dict.fromkeys(c.group for c in cases))
+          + f"), C = {args.C:g}, {origin}; errors relative to cvxpy + Clarabel; one process, "
+          f"{os.cpu_count()} CPU cores, load average {os.getloadavg()[0]:.2f}.")
+    print()
+    print("| solver | problems/s | µs/problem | × baseline | rel. error max / median | set-up | FISTA steps mean / max |")
+    print("|---|---:|---:|---:|---|---|---|")
+    for label, rate, e, setup, it in rows:
+        tag = " (baseline)" if label.startswith(f"cvxpy + {base},") else ""
+        print(f"| {label}{tag} | {rate:,.0f} | {1e6 / rate:,.1f} | {rate / base_rate:,.1f} | "
+              f"{e[0]:.1e} / {e[1]:.1e} | {setup} | {it} |")
+    headline = n / ours["path"]["run_s"] / base_rate
+    return (f"HEADLINE: AEUS pairs, april-jax active-set path (solve_pairs(warm=\"path\"), one call per "
+            f"archive) vs cvxpy + {base}, the same {n} pair problems from {len(cases)} recorded archives "
+            f"(mountain car, cancer, Fig. 1), answers within {ours['path']['err'][0]:.1e} of Clarabel: "
+            f"{headline:,.0f}x")
+
+
+# --------------------------------------------------------------------------- #
 # Runs.
 # --------------------------------------------------------------------------- #
 
@@ -360,22 +637,43 @@ def two_device_run(args):
     raise RuntimeError("two-device worker failed")
 
 
+def lipschitz_ratios(diffs):
+    """Mean of ``lipschitz_bound(Q, steps) / λ_max(Q)`` for steps 1 (Gershgorin) and 3."""
+    import jax
+    import jax.numpy as jnp
+
+    from april_jax import ranksvm
+
+    q = jnp.einsum("nik,njk->nij", diffs, diffs)
+    lam = np.linalg.eigvalsh(np.asarray(q, np.float64))[:, -1]
+    return {s: float(np.mean(np.asarray(jax.vmap(lambda x: ranksvm.lipschitz_bound(x, s))(q)) / lam))
+            for s in (1, 3)}
+
+
 def main():
     args = parse_args()
     if args.worker:
         return worker(args)
     import jax
 
-    print(f"# RankSVM throughput: {args.problems} problems, t = {args.t}, D = {args.dim}, C = {args.C}, "
-          f"seed {args.seed}")
     print(f"# jax {jax.__version__}, devices {jax.devices()}, {os.cpu_count()} CPU cores, "
           f"load average {os.getloadavg()[0]:.2f}")
+    if args.only_recorded:
+        from april_jax import ranksvm
+
+        print(recorded_pairs(args, ranksvm.DEFAULT_TOL if args.tol is None else args.tol))
+        return
+    print(f"## Cold problems: {args.problems} problems, t = {args.t}, D = {args.dim}, C = {args.C}, "
+          f"seed {args.seed}")
     t0 = time.perf_counter()
     diffs, archive, u_best, candidates = data(args)
     print(f"# data generated in {time.perf_counter() - t0:.1f} s")
 
     # cvxpy on the first problems: timing and the accuracy reference.
     n_cvx = min(args.cvxpy_problems, args.problems)
+    lip = lipschitz_ratios(diffs[:n_cvx])
+    print(f"step size: lipschitz_bound / lambda_max, mean over {n_cvx} problems: {lip[1]:.2f} with one "
+          f"vector (Gershgorin), {lip[3]:.2f} with three")
     cvx = cvxpy_runs(diffs[:n_cvx], args.C)
     ref = cvx["Clarabel"]["objective"]
     for name, r in cvx.items():
@@ -386,7 +684,8 @@ def main():
     eligible = {k: v for k, v in cvx.items() if v["err"][0] <= 1e-4}
     base_name = min(eligible, key=lambda k: eligible[k]["seconds_per_problem"])
     base_rate = 1.0 / cvx[base_name]["seconds_per_problem"]
-    print(f"baseline: cvxpy {base_name}, {base_rate:.0f} problems/s (extrapolated from {n_cvx} problems)")
+    print(f"baseline: cvxpy {base_name}, {base_rate:.0f} problems/s (an extrapolation: timed on the first "
+          f"{n_cvx} of the {args.problems} problems)")
 
     ours = our_runs(args, diffs, archive, u_best, candidates, 1)
     tol = ours["tol"]
@@ -438,7 +737,9 @@ def main():
                 report(f"jaxopt BoxCDQP, 1 device (tol {jtol:g})", n_j, run_s, compile_s, e,
                        {"mean_sweeps": float(np.mean(sweeps)), "max_sweeps": int(np.max(sweeps))})
 
-    # AEUS pairs.
+    # AEUS pairs of one synthetic archive, at scale: our variants against each other (no cvxpy
+    # ratio here: cvxpy's rate above is on other problems; see the recorded archives below).
+    print(f"## AEUS pairs of one synthetic archive, {args.pairs} candidates (our variants only)")
     print(f"archive: t = {args.t}, F = {ours['archive']['objective']:.2f}, "
           f"{ours['archive']['iterations']} iterations, converged {ours['archive']['converged']}")
     pair_ref = None
@@ -466,7 +767,8 @@ def main():
             else:
                 e = (float("nan"), float("nan"))
             rate = 2 * r["n"] / r["run_s"]
-            pair_rows.append((f"AEUS pairs, {name}, {label}", rate, 1e6 / rate, rate / base_rate, e, r["iterations"]))
+            pair_rows.append((f"AEUS pairs of one synthetic archive, {name}, {label}", rate, 1e6 / rate, None, e,
+                               r["iterations"]))
             agree = rel_errors(both[key], both["pair_cold"])
             print(f"AEUS pairs, {name}, {label}: {r['n'] / r['run_s']:,.0f} pairs/s = {rate:,.0f} problems/s, "
                   f"{1e6 / rate:.1f} us/problem (compile {r['compile_s']:.1f} s), "
@@ -480,7 +782,7 @@ def main():
           f"errors relative to cvxpy + Clarabel; best of {args.repeats} runs; jax {jax.__version__}, "
           f"{os.cpu_count()} CPU cores.")
     print()
-    print("| solver | problems/s | µs/problem | × cvxpy | rel. error max / median "
+    print("| solver | problems/s | µs/problem | × cvxpy (cold problems only) | rel. error max / median "
           "| FISTA steps: mean / mean chunk max |")
     print("|---|---:|---:|---:|---|---|")
     for name, r in cvx.items():
@@ -496,7 +798,12 @@ def main():
             it = f"{iters['mean_sweeps']:.0f} sweeps (max {iters['max_sweeps']})"
         else:
             it = "–"
-        print(f"| {label} | {rate:,.0f} | {us:.1f} | {ratio:.0f} | {e[0]:.1e} / {e[1]:.1e} | {it} |")
+        ratio = "–" if ratio is None else f"{ratio:.0f}"
+        print(f"| {label} | {rate:,.0f} | {us:.1f} | {ratio} | {e[0]:.1e} / {e[1]:.1e} | {it} |")
+
+    headline = recorded_pairs(args, tol)
+    print()
+    print(headline)
 
 
 if __name__ == "__main__":
