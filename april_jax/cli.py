@@ -167,6 +167,12 @@ def _run(args) -> int:
         print(f"april run: --target and --robots apply to swarm only (got --env {args.env})",
               file=sys.stderr)
         return 2
+    if args.preference is not None:
+        if args.env != "cancer":
+            print(f"april run: --preference applies to cancer only (got --env {args.env})",
+                  file=sys.stderr)
+            return 2
+        swarm_options["preference"] = args.preference
     env, params = envs.make(args.env, **swarm_options)
     if args.noise is not None:
         if args.env != "cancer":
@@ -209,6 +215,7 @@ def _reproduce(args) -> int:
           f"and Fig. 3 (mountain car), {runs} runs x {args.iterations} queries")
     studies.fig2(noise, runs=runs, iterations=args.iterations, seed=args.seed,
                  out=os.path.join(args.out, "fig2"), resume=args.resume,
+                 preference=args.preference,
                  progress=False if args.no_progress else None)
     studies.fig3(runs=runs, iterations=args.iterations, seed=args.seed,
                  out=os.path.join(args.out, "fig3"), resume=args.resume,
@@ -276,7 +283,19 @@ def _interactive(args) -> int:
         budget = args.budget if args.budget is not None else (header or {}).get("budget", 200)
         iterations = args.iterations if args.iterations is not None else (
             (header or {}).get("capacity", 20))
-        env, params = envs.make(args.env)
+        logged = (header or {}).get("env_options", {})
+        if args.preference is not None and args.env != "cancer":
+            print(f"april interactive: --preference applies to cancer only (got --env "
+                  f"{args.env})", file=sys.stderr)
+            return 2
+        options = dict(logged if header and header.get("env") == args.env else {})
+        if args.preference is not None:
+            options["preference"] = args.preference
+        try:
+            env, params = envs.make(args.env, **options)
+        except ValueError as err:
+            print(f"april interactive: {err}", file=sys.stderr)
+            return 2
         try:
             config = APRILConfig(es=ESConfig(budget=budget))
         except ValueError as err:
@@ -371,6 +390,9 @@ def main(argv: list[str] | None = None) -> int:
                      help="swarm: the expert's collective criterion (default aggregation)")
     run.add_argument("--robots", type=_int_at_least("--robots", 2), default=None,
                      help="swarm: number of robots (default 8)")
+    run.add_argument("--preference", default=None, choices=list(envs.CANCER_PREFERENCES),
+                     help="cancer: the emulated expert, final_sum (default, the paper's: "
+                          "smaller final M + W wins) or survival (a survivor first)")
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--budget", type=_positive_int("--budget"), default=200,
                      help="self-training / policy-search evaluations per iteration")
@@ -384,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument("--runs", type=_positive_int("--runs"), default=None)
     rep.add_argument("--iterations", type=_positive_int("--iterations"), default=40)
     rep.add_argument("--seed", type=int, default=0)
+    rep.add_argument("--preference", default="final_sum", choices=list(envs.CANCER_PREFERENCES),
+                     help="Fig. 2's emulated expert (default final_sum, the paper's)")
     rep.add_argument("--out", default="results")
     rep.add_argument("--resume", action="store_true")
     rep.add_argument("--no-progress", action="store_true")
@@ -400,6 +424,9 @@ def main(argv: list[str] | None = None) -> int:
                        help="the run's seed (default 0, or the log's)")
     inter.add_argument("--budget", type=_positive_int("--budget"), default=None,
                        help="self-training evaluations per query (default 200, or the log's)")
+    inter.add_argument("--preference", default=None, choices=list(envs.CANCER_PREFERENCES),
+                       help="cancer: the emulated expert's rule (default final_sum, or the "
+                            "log's); a person answers by their own")
     inter.add_argument("--expert", type=_expert_spec, default=("person", None),
                        help="person (default), emulated, flip=P or boltzmann=BETA")
     inter.add_argument("--no-figure", action="store_true",

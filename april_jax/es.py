@@ -1,7 +1,8 @@
 """The self-training optimiser: a batched (1+λ)-ES with the 1/5th success rule.
 
 SPEC §4 [default]. The paper does not name its optimiser; ours is a
-(1+λ)-ES, λ = 10, started from the best demonstration's θ with σ0 = 0.5, plus
+(1+λ)-ES, λ = 10, started from the best demonstration's θ with σ0 scaled by
+the policy's dimension (0.5 on mountain car, 1.64 on cancer: :func:`scaled_sigma0`), plus
 ``restarts`` extra chains started from θ ~ N(0, I), all inside one budget of
 fitness evaluations. Every chain is an independent (1+λ)-ES; all chains'
 offspring of a generation are evaluated in *one* call of the fitness function,
@@ -32,13 +33,36 @@ Everything is a pure function of its inputs and a key: jit- and vmap-able
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-__all__ = ["ESConfig", "ESResult", "one_plus_lambda", "one_plus_lambda_batch"]
+__all__ = ["ESConfig", "ESResult", "SIGMA0_REFERENCE", "one_plus_lambda",
+           "one_plus_lambda_batch", "scaled_sigma0"]
+
+SIGMA0_REFERENCE: tuple[float, int] = (0.5, 37)
+"""``(σ0, n)`` anchoring :func:`scaled_sigma0`: σ0 = 0.5 at mountain car's 37
+parameters, where it was tuned (SPEC §4)."""
+
+
+def scaled_sigma0(num_params: int) -> float:
+    """The default initial step size for a policy of ``num_params`` parameters.
+
+    ``σ0(n) = 0.5 · sqrt(n / 37)``: 0.5 on mountain car (37 parameters), 1.64 on
+    cancer (397), 0.71 on the 8-robot swarm (74). An empirical rule, not a
+    derivation: σ0 = 0.5 was tuned on mountain car, and on cancer a larger σ0
+    was measured to learn faster (SPEC §4); with a budget of 200 evaluations
+    the 1/5th rule has only about nine generations to adapt σ (0.85⁹ ≈ 0.23),
+    so σ0 sets the scale of the whole search. The square root is the
+    simplest monotone rule through both tuned points; the study behind it is
+    ``benchmarks/ablations.py --variants sigma0.5 sigma1 sigma1.6 sigma2 sigma3``
+    (docs/results-fig2-fig3.md).
+    """
+    sigma, n0 = SIGMA0_REFERENCE
+    return float(sigma * math.sqrt(num_params / n0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +73,8 @@ class ESConfig:
       popsize: λ, offspring per chain and generation (≥ 1).
       budget: fitness evaluations per call, all chains together (≥ the
         parents' evaluation plus one generation: ``chains · (1 + λ)``).
-      sigma0: initial step size (> 0).
+      sigma0: initial step size (> 0); ``None`` (default): by the policy's
+        dimension n, :func:`scaled_sigma0` (0.5 at n = 37).
       restarts: extra chains started from θ ~ N(0, I) (≥ 0).
       accept_ties: an offspring equal to its parent counts as a success and
         replaces it (SPEC §4 default); ``False`` is the strict ablation.
@@ -64,7 +89,7 @@ class ESConfig:
 
     popsize: int = 10
     budget: int = 200
-    sigma0: float = 0.5
+    sigma0: float | None = None
     restarts: int = 1
     accept_ties: bool = True
     factor: float = 0.85
@@ -79,8 +104,12 @@ class ESConfig:
                 raise ValueError(f"ESConfig: {name} must be an integer >= {minimum}, got {value!r}")
         for name in ("sigma0", "init_std"):
             value = getattr(self, name)
+            if name == "sigma0" and value is None:
+                continue
             if not isinstance(value, numbers.Real) or not value > 0 or value != value or value == float("inf"):
-                raise ValueError(f"ESConfig: {name} must be a finite number > 0, got {value!r}")
+                raise ValueError(f"ESConfig: {name} must be a finite number > 0"
+                                 + (" or None (scaled by the dimension)" if name == "sigma0" else "")
+                                 + f", got {value!r}")
         if not isinstance(self.factor, numbers.Real) or not 0.0 < self.factor < 1.0:
             raise ValueError(f"ESConfig: factor must be in (0, 1), got {self.factor!r}")
         if not isinstance(self.sigma_min, numbers.Real) or not 0.0 <= self.sigma_min < float("inf"):
@@ -103,6 +132,10 @@ class ESConfig:
     def per_generation(self) -> int:
         """Evaluations per chain and generation (λ, plus the parent's if reevaluated)."""
         return self.popsize + int(self.reevaluate)
+
+    def sigma0_for(self, num_params: int) -> float:
+        """σ0 for a policy of ``num_params`` parameters (``sigma0``, or the rule)."""
+        return scaled_sigma0(num_params) if self.sigma0 is None else float(self.sigma0)
 
     @property
     def generations(self) -> int:
@@ -198,7 +231,7 @@ def one_plus_lambda_batch(fitness, theta0: jax.Array, keys: jax.Array,
         return jnp.where(jnp.isnan(f), -jnp.inf, f), jnp.asarray(aux, jnp.int32)
 
     parent_f, aux0 = evaluate(parents, k_eval)
-    sigma = jnp.full((n_runs, chains), config.sigma0, jnp.float32)
+    sigma = jnp.full((n_runs, chains), config.sigma0_for(n), jnp.float32)
     accepted = jnp.zeros((n_runs, chains), jnp.int32)
 
     def children_of(parents, sigma, k):

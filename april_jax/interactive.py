@@ -687,16 +687,21 @@ class Session:
 
 def _header(env, params, seed, capacity, config) -> dict:
     from april_jax import __version__
+    import envs
+
     return {"type": "session", "format": FORMAT, "env": env.name,
-            "params": _params_dict(params), "seed": seed, "capacity": capacity,
+            "env_options": envs.options(env), "params": _params_dict(params), "seed": seed, "capacity": capacity,
             "budget": config.es.budget, "config": repr(config), "april_jax": __version__,
             "created": _now()}
 
 
 def _check_header(log: str, old: dict, new: dict) -> None:
-    for field in ("env", "params", "seed", "config"):
-        if old.get(field) != new[field]:
-            raise LogError(f"{log}: the log was written for {field} {old.get(field)!r}, this "
+    for field in ("env", "env_options", "params", "seed", "config"):
+        # A log from before env options were logged was written with the
+        # env's options of then; only an env without options matches it.
+        mine = old.get(field, {} if field == "env_options" else None)
+        if mine != new[field]:
+            raise LogError(f"{log}: the log was written for {field} {mine!r}, this "
                            f"session has {new[field]!r}; use another log or the same settings")
     _int("capacity", old.get("capacity"), 1, f"{log}: the header's")
 
@@ -806,7 +811,7 @@ def replay(log: str, env=None, params=None, config: APRILConfig | None = None,
     header = read_log(log).header
     if env is None:
         import envs
-        env, default = envs.make(header["env"])
+        env, default = envs.make(header["env"], **header.get("env_options", {}))
         params = default if params is None else params
     elif params is None:
         params = env.default_params()

@@ -100,7 +100,7 @@ __all__ = [
 SELECT: tuple[str, ...] = ("last", "closest")
 """Which policy an iteration records: its own θ_i, or the closest to μ_E so far."""
 
-DEFAULT_ES: es.ESConfig = es.ESConfig(popsize=10, budget=200, sigma0=0.5, restarts=1)
+DEFAULT_ES: es.ESConfig = es.ESConfig(popsize=10, budget=200, sigma0=None, restarts=1)
 """APRIL's self-training settings (SPEC §4), reused by the policy search."""
 
 
@@ -119,7 +119,7 @@ class IRLConfig:
 
     Attributes:
       es: the policy search (default: APRIL's self-training, budget 200,
-        λ = 10, σ0 = 0.5, one restart chain).
+        λ = 10, σ0 by the policy's dimension, one restart chain).
       discount: γ in (0, 1]; 1 = undiscounted (SPEC default).
       terminal_feature: add the terminal coordinate (goal on mountain car,
         death on cancer) and normalise over the horizon (module docstring).

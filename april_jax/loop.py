@@ -178,7 +178,8 @@ class APRILConfig:
     """Settings of an APRIL run (hashable; defaults per SPEC §2–§4).
 
     Attributes:
-      es: the self-training (1+λ)-ES (budget 200, λ = 10, σ0 = 0.5, 1 restart).
+      es: the self-training (1+λ)-ES (budget 200, λ = 10, 1 restart; σ0 by the
+        policy's dimension, 0.5 on mountain car and 1.64 on cancer).
       criterion: ``"aeus"`` (the paper) or ``"utility"`` (greedy J_t, ablation).
       C: RankSVM soft-margin weight (100).
       eps: ε of the sensorimotor clusters (0.5).
@@ -476,7 +477,7 @@ class APRILMethod:
         ccfg = cmaes.CMAESConfig(n)
         lam = ccfg.popsize
         gens = max(1, self.config.es.budget // lam)
-        state = jax.vmap(lambda m: cmaes.init(m, self.config.es.sigma0, ccfg))(best)
+        state = jax.vmap(lambda m: cmaes.init(m, self.config.es.sigma0_for(best.shape[-1]), ccfg))(best)
 
         def generation(carry, ks):
             st, top, top_f, aux = carry

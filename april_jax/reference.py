@@ -13,10 +13,10 @@ function of θ):
   ``−max_steps − max_steps · (goal − highest position)``: any trajectory
   that reaches the top beats every one that does not, sooner beats later,
   and higher beats lower among the failures;
-* cancer: ``s = −(M + W)_final`` for a survivor, else
-  ``−DEATH_PENALTY − (horizon − months lived)``: survival first, then a small
-  final sum; among the dead, later deaths. The mean over rollouts then puts
-  the survival rate first (a death costs more than any survivor's sum).
+* cancer and the swarm: the env's own ``score(outcome, params)``
+  (cancer: ``−(M + W)_final`` under the paper's expert; with
+  ``preference="survival"`` a death scores below every survivor, later deaths
+  above earlier ones, so the mean over rollouts puts the survival rate first).
 
 The optimiser is :func:`april_jax.es.one_plus_lambda` (several chains side by
 side, all from θ ~ N(0, I)) with a σ floor, run for ``rounds`` independent
@@ -72,9 +72,6 @@ FORMAT_VERSION: int = 1
 
 DEFAULT_CACHE_DIR: str = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 """The package's ``data/`` folder (the shipped references)."""
-
-DEATH_PENALTY: float = 100.0
-"""Cancer: what a death costs in the fitness, more than any survivor's M + W."""
 
 REPORT_ROLLOUTS: int = 1000
 """Rollouts used to measure a stochastic reference's stored performance."""
@@ -164,7 +161,7 @@ def _check_int(name: str, value: Any, minimum: int, where: str) -> None:
 
 def has_trajectory_score(env: Any) -> bool:
     """Whether :func:`trajectory_score` knows ``env`` (a paper task, or ``env.score``)."""
-    return hasattr(env, "score") or env.name in ("mountain_car", "cancer")
+    return hasattr(env, "score") or env.name == "mountain_car"
 
 
 def trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:
@@ -179,12 +176,9 @@ def trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:
         horizon = float(env.horizon(params))
         fail = -horizon - horizon * (params.goal_position - outcome.max_position)
         return jnp.where(outcome.reached, -outcome.steps.astype(jnp.float32), fail)
-    if env.name == "cancer":
-        dead = -DEATH_PENALTY - (env.horizon(params) - outcome.months_lived).astype(jnp.float32)
-        return jnp.where(outcome.alive, -outcome.final_sum, dead)
     raise ValueError(
         f"reference: no reference fitness for env {env.name!r}; known: 'mountain_car', "
-        f"'cancer' (or give the env a score(outcome, params) method)")
+        f"or an env with a score(outcome, params) method")
 
 
 _trajectory_score = trajectory_score  # the name before it was public

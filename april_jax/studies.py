@@ -56,7 +56,7 @@ def success_threshold(env: Any) -> tuple[str, float]:
 
 
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
-                sigma0: float = 0.5, irl_config: Any = None, expert: Any = None,
+                sigma0: float | None = None, irl_config: Any = None, expert: Any = None,
                 capacity: int | None = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
@@ -189,11 +189,15 @@ def _finish(out: str | None, name: str, curves: list[report.Curve], panels,
 def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: int = 40,
          seed: int = 0, out: str | None = "results/fig2", methods: Sequence[str] = (
              "april", "irl", "irl-goal", "cmaes"), resume: bool = False, progress: bool | None = None,
-         budget: int = 200) -> list[report.Curve]:
-    """Fig. 2: cancer treatment at each noise level, every method."""
+         budget: int = 200, preference: str = "final_sum") -> list[report.Curve]:
+    """Fig. 2: cancer treatment at each noise level, every method.
+
+    ``preference`` is the emulated expert (``envs.make("cancer",
+    preference=...)``): ``"final_sum"``, the paper's, or ``"survival"``.
+    """
     import envs
 
-    env, base = envs.make("cancer")
+    env, base = envs.make("cancer", preference=preference)
     curves, panels = [], []
     for s in noise:
         params = dataclasses.replace(base, noise_std=float(s))

@@ -2,7 +2,7 @@
 
     python benchmarks/fig2_cancer.py [--noise 0 0.05 0.1 0.2] [--runs 101]
         [--iterations 40] [--seed 0] [--out results/fig2] [--methods april irl irl-goal cmaes]
-        [--budget 200] [--resume]
+        [--budget 200] [--preference final_sum|survival] [--resume]
 
 Writes ``OUT/results.csv`` (``method,setting,run,iteration,value,survival``:
 setting = noise σ, iteration = queries from 1, value = mean final M + W of the
@@ -27,6 +27,8 @@ from april_jax.cli import _compile_cache  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--noise", type=float, nargs="+", default=list(studies.NOISE_LEVELS))
+    ap.add_argument("--preference", default="final_sum", choices=["final_sum", "survival"],
+                    help="the emulated expert: final_sum (the paper's) or survival")
     studies.add_study_arguments(ap, "results/fig2")
     args = ap.parse_args(argv)
     studies.check_study_arguments(ap, args)
@@ -36,7 +38,8 @@ def main(argv=None):
     t0 = time.perf_counter()
     studies.fig2(args.noise, runs=args.runs, iterations=args.iterations, seed=args.seed,
                  out=args.out, methods=args.methods, resume=args.resume,
-                 progress=False if args.no_progress else None, budget=args.budget)
+                 progress=False if args.no_progress else None, budget=args.budget,
+                 preference=args.preference)
     print(f"fig2_cancer: total wall time {time.perf_counter() - t0:.1f} s")
 
 

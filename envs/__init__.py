@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 
 from envs.base import Environment, StepResult, pytree_dataclass, static_field
+from envs.cancer import PREFERENCES as CANCER_PREFERENCES
 from envs.cancer import Cancer, CancerOutcome, CancerParams, CancerState
 from envs.swarm import TARGETS as SWARM_TARGETS
 from envs.swarm import Swarm, SwarmOutcome, SwarmParams, SwarmState
@@ -85,6 +86,7 @@ def options(env: Environment, changed_only: bool = False) -> dict:
 
 
 __all__ = [
+    "CANCER_PREFERENCES",
     "Cancer",
     "CancerOutcome",
     "CancerParams",

@@ -11,16 +11,28 @@ The indicator multiplies the whole tumour increment: a cured patient does not
 relapse. Death: hazard lambda = exp(-4 + M + W); the probability of dying in a
 month is 1 - exp(-(lambda_t + lambda_{t+1}) / 2) (trapezoid rule).
 
-Death ends the patient, not the arithmetic (SPEC §5): ``done`` turns true and
-stays true, ``alive`` and ``months_lived`` are frozen, but tumour and toxicity
-keep following the dynamics (under the policy's doses) until the horizon, so
-the metric's month-``horizon`` M + W is defined for every trajectory. The
-rollout masks the steps after death out of the behaviour vector. At the
-horizon the state is frozen.
+Death ends the patient, not the arithmetic (SPEC §5): ``alive`` and
+``months_lived`` are frozen at death, but tumour and toxicity keep following
+the dynamics (under the policy's doses) until the horizon, so the metric's
+month-``horizon`` M + W is defined for every trajectory. With
+``trajectory="treatment"`` (default, SPEC §5 revised) the trajectory the
+learner sees covers the whole treatment too: ``done`` is the horizon only, so
+the sensorimotor vectors of the months after a death enter the behaviour
+vector. ``trajectory="until_death"`` (the first edition's reading) ends the
+trajectory at death (``done`` once dead) and the rollout masks the later
+steps out. At the horizon the state is frozen.
 
-Expert: a survivor beats a dead patient; two survivors compare by final M + W
-(smaller wins); two dead patients compare by month of death (later wins).
-Metric: final M + W (lower is better); success: M + W < 0.1.
+Expert (``preference``):
+
+* ``"final_sum"`` (default; the paper's words, "favoring the trajectory with
+  minimal sum of the tumor size and toxicity level at the end of the
+  12-months treatment"): the smaller final M + W wins; death does not enter.
+* ``"survival"`` (the first edition of the SPEC, an ablation): a survivor
+  beats a dead patient; two survivors compare by final M + W (smaller wins);
+  two dead patients compare by month of death (later wins).
+
+Metric: final M + W (lower is better), with the survival rate beside it;
+success: M + W < 0.1.
 """
 
 from __future__ import annotations
@@ -92,16 +104,46 @@ def death_probability(tumor_before, toxicity_before, tumor_after, toxicity_after
     return 1.0 - jnp.exp(-0.5 * (lam0 + lam1))
 
 
+PREFERENCES = ("final_sum", "survival")
+"""The experts of ``envs.make("cancer", preference=...)`` (module docstring)."""
+
+TRAJECTORIES = ("treatment", "until_death")
+"""What the learner's trajectory covers: the whole treatment, or until death."""
+
+DEATH_PENALTY: float = 100.0
+"""``preference="survival"``: what a death costs in :meth:`Cancer.score`, more
+than any survivor's final M + W."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
-    """The cancer treatment task. Stateless, hashable: a valid static jit argument."""
+    """The cancer treatment task. Stateless, hashable: a valid static jit argument.
 
+    Options (``envs.make("cancer", preference=..., trajectory=...)``):
+      preference: the emulated expert, ``"final_sum"`` (default, the paper) or
+        ``"survival"`` (survivor first; ablation).
+      trajectory: ``"treatment"`` (default: the learner's trajectory covers all
+        ``horizon`` months, death recorded but not cutting it) or
+        ``"until_death"`` (ablation: the trajectory ends at death).
+    """
+
+    preference: str = "final_sum"
+    trajectory: str = "treatment"
     name: str = "cancer"
     obs_dim: int = 2
     sensorimotor_dim: int = 3
     action_dim: int = 1
     default_hidden: int = 99
     stochastic: bool = True
+
+    def __post_init__(self):
+        where = "envs.make('cancer')"
+        if self.preference not in PREFERENCES:
+            raise ValueError(f"{where}: preference must be one of {PREFERENCES}, "
+                             f"got {self.preference!r}")
+        if self.trajectory not in TRAJECTORIES:
+            raise ValueError(f"{where}: trajectory must be one of {TRAJECTORIES}, "
+                             f"got {self.trajectory!r}")
 
     def default_params(self) -> CancerParams:
         return CancerParams()
@@ -118,7 +160,8 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
         return jnp.stack([state.tumor, state.toxicity], axis=-1)
 
     def is_done(self, state: CancerState, params: CancerParams) -> jax.Array:
-        return ~state.alive | (state.month >= params.horizon)
+        ended = state.month >= params.horizon
+        return ended if self.trajectory == "treatment" else ended | ~state.alive
 
     def reset(self, key: jax.Array, params: CancerParams) -> StepResult:
         del key  # deterministic start
@@ -182,12 +225,25 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
         )
 
     def prefers(self, a: CancerOutcome, b: CancerOutcome) -> jax.Array:
+        if self.preference == "final_sum":
+            return a.final_sum < b.final_sum
         both = a.alive & b.alive
         neither = ~a.alive & ~b.alive
         return jnp.where(
             both, a.final_sum < b.final_sum,
             jnp.where(neither, a.months_lived > b.months_lived, a.alive),
         )
+
+    def score(self, outcome: CancerOutcome, params: CancerParams) -> jax.Array:
+        """A scalar trajectory score consistent with :meth:`prefers` (larger is
+        better): ``−(M + W)_final``; with ``preference="survival"`` a death
+        scores ``−DEATH_PENALTY − (months short of the horizon)`` instead, so
+        survival comes first and, among the dead, later deaths."""
+        mine = -outcome.final_sum.astype(jnp.float32)
+        if self.preference == "final_sum":
+            return mine
+        short = (params.horizon - outcome.months_lived).astype(jnp.float32)
+        return jnp.where(outcome.alive, mine, -DEATH_PENALTY - short)
 
     def metric(self, outcome: CancerOutcome) -> jax.Array:
         return outcome.final_sum

@@ -227,6 +227,11 @@ def test_cancer_death_probability_formula_and_frequency():
     np.testing.assert_allclose(float(res.state.tumor[0]), m1, atol=1e-5)
     died = 1.0 - float(jnp.mean(res.state.alive))
     assert abs(died - p) < 4 * math.sqrt(p * (1 - p) / 20000)
+    # Whole treatment (default): a death does not end the trajectory before the
+    # horizon; the first edition's reading ends it at death.
+    assert not bool(jnp.any(res.done))
+    cut = envs.Cancer(trajectory="until_death")
+    res = jax.vmap(lambda k: cut.step(k, state, jnp.float32(dose), params))(keys)
     assert bool(jnp.all(res.done == ~res.state.alive))
 
 
@@ -270,13 +275,31 @@ def test_cancer_full_dose_policy_survival_is_about_half():
     assert np.all(lived[alive] == 12) and np.all(lived[~alive] < 12)
 
 
-def test_cancer_expert():
-    env = envs.Cancer()
+def test_cancer_expert_paper_final_sum_ignores_death():
+    env, params = envs.make("cancer")
+    assert env.preference == "final_sum" and env.trajectory == "treatment"
+    o = envs.CancerOutcome
+    good = o(jnp.bool_(True), jnp.int32(12), jnp.float32(0.1))
+    ok = o(jnp.bool_(True), jnp.int32(12), jnp.float32(1.0))
+    dead_clear = o(jnp.bool_(False), jnp.int32(2), jnp.float32(0.0))
+    assert env.prefers(good, ok) and not env.prefers(ok, good)
+    assert env.prefers(dead_clear, good) and not env.prefers(good, dead_clear)
+    assert not env.prefers(ok, ok)
+    for a in (good, ok, dead_clear):  # the score orders as the expert does
+        for b in (good, ok, dead_clear):
+            assert bool(env.prefers(a, b)) == bool(env.score(a, params) > env.score(b, params))
+
+
+def test_cancer_expert_survival_option():
+    env, params = envs.make("cancer", preference="survival")
     o = envs.CancerOutcome
     good = o(jnp.bool_(True), jnp.int32(12), jnp.float32(0.1))
     ok = o(jnp.bool_(True), jnp.int32(12), jnp.float32(1.0))
     dead_late = o(jnp.bool_(False), jnp.int32(9), jnp.float32(0.0))
     dead_early = o(jnp.bool_(False), jnp.int32(2), jnp.float32(0.0))
+    for a in (good, ok, dead_late, dead_early):
+        for b in (good, ok, dead_late, dead_early):
+            assert bool(env.prefers(a, b)) == bool(env.score(a, params) > env.score(b, params))
     assert env.prefers(good, ok) and not env.prefers(ok, good)
     assert env.prefers(ok, dead_late) and not env.prefers(dead_late, ok)
     assert env.prefers(dead_late, dead_early) and not env.prefers(dead_early, dead_late)
@@ -306,3 +329,40 @@ def test_step_jit_equals_no_jit(name):
         got = step(jax.random.fold_in(key, t), res.state, a, params)
         jax.tree.map(lambda x, y: np.testing.assert_allclose(x, y, atol=1e-6), ref, got)
         res = ref
+
+
+@pytest.mark.parametrize("options, match", [
+    (dict(preference="alive"), r"preference must be one of \('final_sum', 'survival'\), got 'alive'"),
+    (dict(trajectory="short"), r"trajectory must be one of \('treatment', 'until_death'\)"),
+])
+def test_cancer_bad_options_name_the_parameter(options, match):
+    with pytest.raises(ValueError, match=match):
+        envs.make("cancer", **options)
+
+
+def test_cancer_whole_treatment_trajectory_runs_past_death():
+    """Every trajectory has 12 valid steps (SPEC §5 revised), and its steps
+    after a death are the dynamics' own; cut at death, a dead patient's
+    trajectory has ``months_lived`` (+ the month of death) steps."""
+    from april_jax.policy import MLPPolicy
+    from april_jax.rollout import rollout
+
+    params = envs.CancerParams(hazard_intercept=-5.5)  # some die, some survive
+    env = envs.Cancer()
+    policy = MLPPolicy.for_env(env)
+    thetas = jax.vmap(policy.init)(jax.random.split(jax.random.key(3), 8))
+    thetas = thetas * jnp.array([1.0, 0.02] * 4)[:, None]  # saturated doses and ~0.5
+    traj = rollout(env, policy, thetas, jax.random.key(4), params, 16)
+    alive = np.asarray(traj.outcome.alive)
+    assert (~alive).any() and alive.any()
+    assert np.all(np.asarray(traj.length) == 12)
+    cut = rollout(envs.Cancer(trajectory="until_death"), policy, thetas, jax.random.key(4),
+                  params, 16)
+    # Same keys, same deaths, same final sums: only what the learner sees differs.
+    np.testing.assert_array_equal(np.asarray(cut.outcome.alive), alive)
+    np.testing.assert_array_equal(np.asarray(cut.outcome.final_sum),
+                                  np.asarray(traj.outcome.final_sum))
+    lived = np.asarray(cut.outcome.months_lived)
+    length = np.asarray(cut.length)
+    assert np.all(length[alive] == 12)
+    assert np.all(length[~alive] == np.minimum(lived[~alive] + 1, 12))
