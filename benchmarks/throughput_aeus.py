@@ -26,23 +26,28 @@ Contenders, all on the same archive and candidates:
   devices (``NamedSharding`` on a ``jax.make_mesh`` mesh), and the chunked variant
   under ``shard_map``, in a child process run with
   ``XLA_FLAGS=--xla_force_host_platform_device_count=2``;
-* NumPy + cvxpy: per candidate, per trajectory, the two augmented primal QPs
-  are built as ``cp.Problem``s and solved, then the bracket is computed. It runs
-  with Clarabel (default tolerances: also the accuracy reference) and with OSQP
-  (cvxpy's defaults, and eps 1e-6); the baseline is the fastest whose AEUS values
-  are within 1e-4 relative of Clarabel's. cvxpy is timed once on the first
-  ``--cvxpy-candidates`` candidates and reported per candidate (after one untimed
-  warm-up solve per setting). For scale, the baseline's solver is also run with the
-  rows as a ``cp.Parameter`` (canonicalised once): not the baseline, it shows how
-  much of the baseline's time is cvxpy building problems.
+* NumPy + cvxpy, the baseline: what a careful user writes. Per candidate, per
+  trajectory, the two augmented primal QPs are solved with the rows a
+  ``cp.Parameter`` (the problem canonicalised once, untimed, like our compile
+  time) and ``warm_start=True`` (cvxpy keeps the solver: OSQP starts from the
+  last solution), then the bracket is computed. It runs with Clarabel (default
+  tolerances: also the accuracy reference) and with OSQP (cvxpy's defaults, and
+  eps 1e-6), the settings taking turns candidate by candidate; the baseline is
+  the fastest whose AEUS values are within 1e-4 relative of Clarabel's. cvxpy is
+  timed on the first ``--cvxpy-candidates`` candidates (48 by default: 2,112 QPs
+  per setting; the mean time of each half of them is printed, to show the figure
+  is stable) and its rate per candidate is applied to all P -- the script says
+  so when it extrapolates. For scale, the baseline's solver also runs with a
+  ``cp.Problem`` built afresh for every QP (``--fresh-candidates``), which shows
+  how much of that form's time is cvxpy building problems.
 
 Errors are relative to cvxpy + Clarabel on that subset: of the AEUS values and
 of the per-trajectory brackets. Other processes on the machine are not
 controlled; the load average is printed. The last lines are a markdown table
 for the README.
 
-    python benchmarks/throughput_aeus.py                     # about 40 s on 2 cores
-    python benchmarks/throughput_aeus.py --candidates 64 --cvxpy-candidates 2 --no-sharded
+    python benchmarks/throughput_aeus.py                     # about a minute on 2 cores
+    python benchmarks/throughput_aeus.py --quick             # 64 candidates, cvxpy on 8, no sharding
 """
 
 from __future__ import annotations
@@ -87,8 +92,10 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     pos = _int_at_least(1)
     ap.add_argument("--candidates", type=pos, default=256, help="candidate policies P scored by ours")
-    ap.add_argument("--cvxpy-candidates", type=pos, default=8,
+    ap.add_argument("--cvxpy-candidates", type=pos, default=48,
                     help="first candidates scored by NumPy + cvxpy (timing and the error check)")
+    ap.add_argument("--fresh-candidates", type=pos, default=8,
+                    help="candidates scored by cvxpy with a problem built per QP (for scale)")
     ap.add_argument("--trajectories", type=pos, default=11, help="trajectories K per candidate")
     ap.add_argument("--dim", type=pos, default=200, help="behaviour dimension D")
     ap.add_argument("--constraints", type=pos, default=30,
@@ -96,8 +103,15 @@ def parse_args(argv=None):
     ap.add_argument("--seed", type=_int_at_least(0), default=0)
     ap.add_argument("--repeats", type=pos, default=5, help="timed runs of ours (best is reported)")
     ap.add_argument("--no-sharded", action="store_true", help="skip the two-device child run")
+    ap.add_argument("--quick", action="store_true",
+                    help="64 candidates, cvxpy on 8 (2 built afresh), 2 repeats, no sharded run")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.quick:
+        for name, value in {"candidates": 64, "cvxpy_candidates": 8, "fresh_candidates": 2, "repeats": 2,
+                            "no_sharded": True}.items():
+            if getattr(args, name) == ap.get_default(name):
+                setattr(args, name, value)
     if args.cvxpy_candidates > args.candidates:
         ap.error(f"--cvxpy-candidates ({args.cvxpy_candidates}) must be <= --candidates ({args.candidates})")
     return args
@@ -310,40 +324,54 @@ def aeus_cvxpy(archive_rows, u_best, candidates, solve_kw):
     return np.asarray(values), np.asarray(brackets), time.perf_counter() - t0, in_solver
 
 
-def aeus_cvxpy_parametrised(archive_rows, u_best, candidates, solve_kw):
-    """The same, with the augmented rows a ``cp.Parameter``: canonicalised once, then re-filled.
+def aeus_cvxpy_parametrised(archive_rows, u_best, candidates, settings):
+    """AEUS as a careful NumPy + cvxpy user writes it: the augmented rows a ``cp.Parameter``.
 
-    Not the straightforward baseline (it needs cvxpy's DPP rules); it shows how much of the
-    baseline's time is cvxpy building problems. Same returns as :func:`aeus_cvxpy`.
+    Per setting, one problem is canonicalised once (untimed, like our compile time) and
+    re-filled with the archive's rows plus each new row; ``warm_start=True`` lets cvxpy
+    keep the solver between solves (OSQP starts from the last solution and refactors only
+    what changed; Clarabel reuses its workspace). The settings take turns candidate by
+    candidate, so a change in the machine's load falls on all of them alike.
+
+    Returns ``name -> dict(value (P,), per (P, K), seconds (P,) per candidate, in_solver s)``.
     """
     import cvxpy as cp
 
     archive_rows = np.asarray(archive_rows, np.float64)
     u_best = np.asarray(u_best, np.float64)
-    rows = cp.Parameter((archive_rows.shape[0] + 1, archive_rows.shape[1]))
-    w = cp.Variable(archive_rows.shape[1])
-    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(w) + C * cp.sum(cp.pos(1 - rows @ w))))
+    candidates = np.asarray(candidates, np.float64)
+    built = {}
+    for name, kw in settings.items():
+        rows = cp.Parameter((archive_rows.shape[0] + 1, archive_rows.shape[1]))
+        w = cp.Variable(archive_rows.shape[1])
+        problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(w) + C * cp.sum(cp.pos(1 - rows @ w))))
+        built[name] = (rows, w, problem, dict(kw, warm_start=True))
+        rows.value = np.vstack([archive_rows, candidates[0, 0] - u_best])
+        problem.solve(**built[name][3])  # canonicalisation, not timed
 
-    def solve(new_row):
+    def solve(name, new_row):
+        rows, w, problem, kw = built[name]
         rows.value = np.vstack([archive_rows, new_row])
-        problem.solve(**solve_kw)
+        problem.solve(**kw)
         if problem.status not in ("optimal", "optimal_inaccurate"):
-            raise RuntimeError(f"cvxpy {solve_kw['solver']}: status {problem.status}")
+            raise RuntimeError(f"cvxpy {kw['solver']}: status {problem.status}")
         return w.value, problem.value, problem.solver_stats.solve_time or 0.0
 
-    solve(np.asarray(candidates, np.float64)[0, 0] - u_best)  # canonicalisation, not timed
-    values, brackets, in_solver = [], [], 0.0
-    t0 = time.perf_counter()
-    for U in np.asarray(candidates, np.float64):
-        per = []
-        for u in U:
-            w_plus, f_plus, s1 = solve(u - u_best)
-            w_minus, f_minus, s2 = solve(u_best - u)
-            per.append(w_plus @ u / f_plus + w_minus @ u_best / f_minus)
-            in_solver += s1 + s2
-        brackets.append(per)
-        values.append(np.mean(per))
-    return np.asarray(values), np.asarray(brackets), time.perf_counter() - t0, in_solver
+    out = {name: dict(value=[], per=[], seconds=[], in_solver=0.0) for name in settings}
+    for U in candidates:
+        for name in settings:
+            r = out[name]
+            per = []
+            t0 = time.perf_counter()
+            for u in U:
+                w_plus, f_plus, s1 = solve(name, u - u_best)
+                w_minus, f_minus, s2 = solve(name, u_best - u)
+                per.append(w_plus @ u / f_plus + w_minus @ u_best / f_minus)
+                r["in_solver"] += s1 + s2
+            r["seconds"].append(time.perf_counter() - t0)
+            r["per"].append(per)
+            r["value"].append(np.mean(per))
+    return {name: {k: np.asarray(v) for k, v in r.items()} for name, r in out.items()}
 
 
 def rel_err(x, ref):
@@ -399,34 +427,41 @@ def main(argv=None):
     print(f"FISTA steps per pair problem: mean {mean_steps:.0f}, max {max_steps} "
           f"(the vmapped batch of {2 * P * K} runs until the slowest stops)")
 
-    # NumPy + cvxpy on the first candidates, every setting.
+    # NumPy + cvxpy on the first candidates: the parametrised form (the baseline) in every setting,
+    # then, for scale, problems built afresh for every QP with the baseline's solver.
     archive_rows = np.asarray(ranking.rows())[:n_c]
     u_best = np.asarray(ranking.best_vector())
     sub = cands[:n_cvx]
-    cvx = {}
-    for kw in CVXPY_SETTINGS.values():  # warm-up: cvxpy's and the solvers' first-call costs
-        _ranksvm_cvxpy(np.vstack([archive_rows, sub[0, 0] - u_best]).astype(np.float64), kw)
-    for name, kw in CVXPY_SETTINGS.items():
-        v, b, wall, solver_s = aeus_cvxpy(archive_rows, u_best, sub, kw)
-        cvx[name] = dict(value=v, per=b, s_per_cand=wall / n_cvx, solver_frac=solver_s / wall)
+    cvx = aeus_cvxpy_parametrised(archive_rows, u_best, sub, CVXPY_SETTINGS)
     ref = cvx["Clarabel"]
+    half = n_cvx // 2
     for name, r in cvx.items():
+        wall = float(r["seconds"].sum())
+        r["s_per_cand"] = wall / n_cvx
         r["err"] = (rel_err(r["value"], ref["value"]), rel_err(r["per"], ref["per"]))
-        print(f"NumPy + cvxpy {name}: {r['s_per_cand'] * 1e3:.0f} ms/candidate on {n_cvx} candidates "
-              f"({r['s_per_cand'] / (2 * K) * 1e3:.1f} ms per QP, {100 * r['solver_frac']:.0f}% of it inside "
-              f"the solver, the rest cvxpy building/canonicalising); rel err vs Clarabel: AEUS "
+        halves = (f"; first/second half of the candidates {r['seconds'][:half].mean() * 1e3:.0f} / "
+                  f"{r['seconds'][half:].mean() * 1e3:.0f} ms") if half else ""
+        print(f"NumPy + cvxpy {name}, rows as a cp.Parameter, warm_start=True: {r['s_per_cand'] * 1e3:.0f} "
+              f"ms/candidate on {n_cvx} candidates ({r['s_per_cand'] / (2 * K) * 1e3:.1f} ms per QP, "
+              f"{100 * r['in_solver'] / wall:.0f}% inside the solver{halves}); rel err vs Clarabel: AEUS "
               f"{r['err'][0]:.1e}, brackets {r['err'][1]:.1e}")
     ok = [n for n, r in cvx.items() if r["err"][0] <= BASELINE_ACCURACY]
     base_name = min(ok, key=lambda n: cvx[n]["s_per_cand"])
     base_rate = 1.0 / cvx[base_name]["s_per_cand"]
-    print(f"baseline: NumPy + cvxpy {base_name} (fastest of {', '.join(ok)} within "
-          f"{BASELINE_ACCURACY:g} of Clarabel), {base_rate:.2f} candidates/s")
-    v, b, wall, solver_s = aeus_cvxpy_parametrised(archive_rows, u_best, sub, CVXPY_SETTINGS[base_name])
-    param = dict(value=v, per=b, s_per_cand=wall / n_cvx, solver_frac=solver_s / wall,
-                 err=(rel_err(v, ref["value"]), rel_err(b, ref["per"])))
-    print(f"NumPy + cvxpy {base_name}, rows as a cp.Parameter (canonicalised once, not the baseline): "
-          f"{param['s_per_cand'] * 1e3:.0f} ms/candidate ({100 * param['solver_frac']:.0f}% inside the solver); "
-          f"rel err vs Clarabel: AEUS {param['err'][0]:.1e}, brackets {param['err'][1]:.1e}")
+    extrapolated = n_cvx < P
+    print(f"baseline: NumPy + cvxpy {base_name}, rows as a cp.Parameter (fastest of {', '.join(ok)} within "
+          f"{BASELINE_ACCURACY:g} of Clarabel), {base_rate:.2f} candidates/s"
+          + (f" -- an extrapolation: timed on {n_cvx} of the {P} candidates, its rate per candidate applied "
+             f"to all" if extrapolated else f", timed on all {P} candidates"))
+    n_fresh = min(n_cvx, args.fresh_candidates)
+    _ranksvm_cvxpy(np.vstack([archive_rows, sub[0, 0] - u_best]).astype(np.float64), CVXPY_SETTINGS[base_name])
+    v, b, wall, solver_s = aeus_cvxpy(archive_rows, u_best, sub[:n_fresh], CVXPY_SETTINGS[base_name])
+    fresh = dict(value=v, per=b, s_per_cand=wall / n_fresh, solver_frac=solver_s / wall,
+                 err=(rel_err(v, ref["value"][:n_fresh]), rel_err(b, ref["per"][:n_fresh])))
+    print(f"NumPy + cvxpy {base_name}, a cp.Problem built for every QP (for scale, not the baseline): "
+          f"{fresh['s_per_cand'] * 1e3:.0f} ms/candidate on {n_fresh} candidates "
+          f"({100 * fresh['solver_frac']:.0f}% inside the solver); rel err vs Clarabel: AEUS "
+          f"{fresh['err'][0]:.1e}, brackets {fresh['err'][1]:.1e}")
 
     rows = []
     labels = {"aeus": "april-jax `criteria.aeus`, jit, 1 device",
@@ -456,30 +491,31 @@ def main(argv=None):
         same = max(rel_err(child[k]["value"], ours["aeus"]["value"]) for k in ("aeus", "chunked", "path"))
         print(f"sharded vs 1 device, all {P} AEUS values: max rel diff {same:.1e}"
               + (f" ({child['pad']} candidates repeated to fill the devices, not counted)" if child["pad"] else ""))
-    print(f"\nratio ours/cvxpy (`criteria.aeus` defaults on 1 device vs cvxpy + {base_name}): "
-          f"{ours['aeus']['rate'] / base_rate:,.0f}x; with the active-set path (warm=\"path\"): "
-          f"{ours['path']['rate'] / base_rate:,.0f}x (issue target >= 500x)")
+    note = (f"cvxpy's rate extrapolated from {n_cvx} of the {P} candidates" if extrapolated
+            else f"both on all {P} candidates")
+    print(f"\nratio ours/cvxpy (`criteria.aeus` defaults on 1 device vs NumPy + cvxpy + {base_name}, rows as "
+          f"a cp.Parameter, warm_start=True; {note}): {ours['aeus']['rate'] / base_rate:,.0f}x; with the "
+          f"active-set path (warm=\"path\"): {ours['path']['rate'] / base_rate:,.0f}x")
 
     print()
     print(f"AEUS of {P} candidates x {K} trajectories, archive of {n_c} constraints, D = {args.dim}, "
-          f"C = {C:g}; NumPy + cvxpy timed on {n_cvx} candidates; errors relative to cvxpy + Clarabel "
+          f"C = {C:g}; NumPy + cvxpy timed on {n_cvx} candidates"
+          f"{' (its rates per candidate extrapolated)' if extrapolated else ''}; errors relative to cvxpy + Clarabel "
           f"on those; best of {args.repeats} runs; jax {jax.__version__}, CPU ({os.cpu_count()} cores), "
           f"load average {os.getloadavg()[0]:.2f}.")
     print()
     print("| implementation | candidates/s | ms per candidate | × NumPy+cvxpy | max rel. error (AEUS / brackets) |")
     print("|---|---:|---:|---:|---|")
     for name, r in cvx.items():
-        if name != base_name and name != "Clarabel":
-            continue
         rate = 1.0 / r["s_per_cand"]
         err = "reference" if name == "Clarabel" else f"{r['err'][0]:.1e} / {r['err'][1]:.1e}"
         tag = " (baseline)" if name == base_name else ""
-        print(f"| NumPy + cvxpy + {name}{tag}, 1 core | {rate:.2f} | {1e3 / rate:,.0f} | "
-              f"{rate / base_rate:.2f} | {err} |")
-    rate = 1.0 / param["s_per_cand"]
-    print(f"| NumPy + cvxpy + {base_name}, rows as a `cp.Parameter` (canonicalised once), 1 core | "
+        print(f"| NumPy + cvxpy + {name}{tag}, rows as a `cp.Parameter`, `warm_start=True`, 1 core | "
+              f"{rate:.2f} | {1e3 / rate:,.0f} | {rate / base_rate:.2f} | {err} |")
+    rate = 1.0 / fresh["s_per_cand"]
+    print(f"| NumPy + cvxpy + {base_name}, a `cp.Problem` built per QP ({n_fresh} candidates), 1 core | "
           f"{rate:.2f} | {1e3 / rate:,.0f} | {rate / base_rate:.2f} | "
-          f"{param['err'][0]:.1e} / {param['err'][1]:.1e} |")
+          f"{fresh['err'][0]:.1e} / {fresh['err'][1]:.1e} |")
     for label, r in rows:
         print(f"| {label} | {r['rate']:,.0f} | {1e3 / r['rate']:.3f} | {r['rate'] / base_rate:,.0f} | "
               f"{r['err'][0]:.1e} / {r['err'][1]:.1e} |")

@@ -484,6 +484,68 @@ def cvxpy_on_cases(cases, C, settings=PAIR_CVXPY_SETTINGS):
     return out
 
 
+def osqp_dual_on_cases(cases, C, eps=(1e-5, 1e-7)):
+    """OSQP called directly (no cvxpy) on the dual box QP, warm-started, one problem at a time.
+
+    ``min ½ αᵀQα − Σα, 0 ≤ α ≤ C`` with ``Q = R Rᵀ`` for the rows ``R`` of a case plus
+    the new row: one OSQP workspace per (t, setting), set up once (untimed); each problem
+    updates ``Q``'s upper triangle (a dense pattern) and starts from the previous
+    ``α``. The objective is the primal value at ``w = Rᵀα`` (as ``ranksvm`` reports it).
+    What a careful user who skips the modelling layer writes. Same order as
+    :func:`ours_on_cases`.
+    """
+    import osqp
+    import scipy.sparse as sp
+
+    out = {}
+    for e in eps:
+        name = f"OSQP direct, dual, eps {e:g}, warm-started"
+        solvers, setup, run_s, plus, minus = {}, 0.0, 0.0, [], []
+
+        def workspace(t1):
+            if t1 not in solvers:
+                iu = np.triu_indices(t1)
+                pattern = sp.csc_matrix(np.triu(np.ones((t1, t1))))
+                # csc data of the upper triangle, column by column: (row, col) with row <= col
+                rows_, cols_ = pattern.nonzero()
+                order = np.lexsort((rows_, cols_))
+                m = osqp.OSQP()
+                m.setup(P=pattern, q=-np.ones(t1), A=sp.identity(t1, format="csc"), l=np.zeros(t1),
+                        u=np.full(t1, C), eps_abs=e, eps_rel=e, max_iter=200_000, polishing=True,
+                        verbose=False)
+                solvers[t1] = (m, (rows_[order], cols_[order]), iu)
+            return solvers[t1]
+
+        for c in cases:  # set up every shape first (untimed)
+            t0 = time.perf_counter()
+            workspace(int(c.mask.sum()) + 1)
+            setup += time.perf_counter() - t0
+        for c in cases:
+            a = c.rows[c.mask].astype(np.float64)
+            new = c.candidates.astype(np.float64) - c.u_best.astype(np.float64)
+            m, (ri, ci), _ = workspace(a.shape[0] + 1)
+            t0 = time.perf_counter()
+            qa = a @ a.T
+            for sign, sink in ((1.0, plus), (-1.0, minus)):
+                vals = []
+                for d in sign * new:
+                    r = np.vstack([a, d])
+                    q = np.empty((a.shape[0] + 1,) * 2)
+                    q[:-1, :-1] = qa
+                    q[-1, :] = q[:, -1] = r @ d
+                    m.update(Px=q[ri, ci])
+                    res = m.solve()
+                    if res.info.status_val not in (1, 2):  # solved, solved inaccurate
+                        raise RuntimeError(f"{name} on {c.source}: {res.info.status}")
+                    w = r.T @ res.x
+                    vals.append(0.5 * w @ w + C * np.sum(np.maximum(0.0, 1.0 - r @ w)))
+                    m.warm_start(x=res.x, y=res.y)
+                sink.append(np.asarray(vals))
+            run_s += time.perf_counter() - t0
+        out[name] = {"run_s": run_s, "setup_s": setup, "objective": np.concatenate(plus + minus)}
+    return out
+
+
 def recorded_pairs(args, tol):
     """The headline: AEUS pairs of recorded archives, april-jax against cvxpy on the same problems."""
     print()
@@ -494,18 +556,20 @@ def recorded_pairs(args, tol):
     n = len(ours["path"]["objective"])
     print(f"# {len(cases)} archives, {n} pair problems ({n // 2} candidates x 2), {origin}")
     cvx = cvxpy_on_cases(cases, args.C)
+    direct = osqp_dual_on_cases(cases, args.C)
     ref = cvx["Clarabel"]["objective"]
     for r in ours.values():
         r["err"] = rel_errors(r["objective"], ref)
-    for name, r in cvx.items():
+    for name, r in list(cvx.items()) + list(direct.items()):
         r["err"] = rel_errors(r["objective"], ref) if name != "Clarabel" else (0.0, 0.0)
     # The answers first: every contender against cvxpy + Clarabel, on every problem.
     for name, r in ours.items():
         print(f"check: april-jax {name}: objectives vs cvxpy + Clarabel on all {n} problems: "
               f"rel err max {r['err'][0]:.1e}, median {r['err'][1]:.1e}; converged {r['converged']:.3f}")
-    for name, r in cvx.items():
+    for name, r in list(cvx.items()) + list(direct.items()):
         if name != "Clarabel":
-            print(f"check: cvxpy + {name}: rel err vs Clarabel max {r['err'][0]:.1e}, median {r['err'][1]:.1e}")
+            who = name if name in direct else f"cvxpy + {name}"
+            print(f"check: {who}: rel err vs Clarabel max {r['err'][0]:.1e}, median {r['err'][1]:.1e}")
     worst = max(r["err"][0] for r in ours.values())
     if worst > PAIR_CHECK:
         raise SystemExit(f"april-jax's pair objectives differ from cvxpy + Clarabel's by up to {worst:.1e} "
@@ -515,6 +579,8 @@ def recorded_pairs(args, tol):
     base = min(eligible, key=lambda k: eligible[k]["run_s"])
     base_rate = n / cvx[base]["run_s"]
     print(f"baseline: the fastest cvxpy setting within {bar:.1e} of Clarabel (max rel err): {base}")
+    direct_ok = {k: v for k, v in direct.items() if v["err"][0] <= bar}
+    direct_base = min(direct_ok, key=lambda k: direct_ok[k]["run_s"]) if direct_ok else None
     rows = []
     for name, r in cvx.items():
         rate = n / r["run_s"]
@@ -523,6 +589,11 @@ def recorded_pairs(args, tol):
         print(f"cvxpy + {name}: {rate:,.0f} problems/s ({1e6 / rate:,.0f} us/problem; one pass over all {n}, "
               f"the settings taking turns by archive; "
               f"canonicalisation and first solves {r['setup_s']:.1f} s apart)")
+    for name, r in direct.items():
+        rate = n / r["run_s"]
+        rows.append((f"{name}, 1 core", rate, r["err"], f"set-up {r['setup_s']:.1f} s", "–"))
+        print(f"{name}: {rate:,.0f} problems/s ({1e6 / rate:,.0f} us/problem; one pass over all {n}; "
+              f"within {bar:.1e} of Clarabel: {'yes' if name in direct_ok else 'no'})")
     labels = {"path": "april-jax `solve_pairs(warm=\"path\")`, one call per archive",
               "queue": "april-jax `solve_pairs(warm=\"archive\")`, one call per archive",
               "path, lax.map": "april-jax `solve_pairs(warm=\"path\")`, `lax.map` over the archives (one call per shape)"}
@@ -548,6 +619,10 @@ def recorded_pairs(args, tol):
         print(f"| {label}{tag} | {rate:,.0f} | {1e6 / rate:,.1f} | {rate / base_rate:,.1f} | "
               f"{e[0]:.1e} / {e[1]:.1e} | {setup} | {it} |")
     headline = n / ours["path"]["run_s"] / base_rate
+    if direct_base:
+        print(f"for scale, without cvxpy: april-jax path (one call per archive) = "
+              f"{direct[direct_base]['run_s'] / ours['path']['run_s']:,.0f}x {direct_base}, "
+              f"the same problems")
     return (f"HEADLINE: AEUS pairs, april-jax active-set path (solve_pairs(warm=\"path\"), one call per "
             f"archive) vs cvxpy + {base}, the same {n} pair problems from {len(cases)} recorded archives "
             f"(mountain car, cancer, Fig. 1), answers within {ours['path']['err'][0]:.1e} of Clarabel: "
