@@ -150,13 +150,76 @@ def test_determinism_and_runs_independent_of_R(short_runs):
         np.testing.assert_allclose(one.distance[0], states[i + 1].distance[0], rtol=1e-5, atol=1e-6)
 
 
-def test_run_irl_shapes_and_select_closest():
+CLOSEST = dataclasses.replace(TINY, select="closest")
+
+
+@pytest.fixture(scope="module")
+def closest_runs():
+    """``short_runs`` again (same key, runs, iterations), with ``select="closest"``."""
     env, params = _mountain_car_short()
     _, _, ref = _shipped("mountain_car")
-    cfg = dataclasses.replace(TINY, select="closest", terminal_feature=True, discount=0.99)
-    perf = irl.run_irl(env, params, jax.random.key(0), 2, 3, config=cfg, reference_theta=ref.theta)
-    assert perf.value.shape == (2, 3) and perf.success.shape == (2, 3)
-    assert np.all(np.isfinite(perf.value)) and np.all(perf.value <= 200)
+    method = irl.IRLMethod(env=env, policy=MLPPolicy.for_env(env), config=CLOSEST,
+                           reference_theta=tuple(ref.theta.tolist()))
+    state = method.init(jax.random.key(3), params, 3)
+    states, perfs = [state], []
+    for _ in range(4):
+        state, perf = method.step(state, params)
+        states.append(state)
+        perfs.append(perf)
+    return method, params, ref, states, perfs
+
+
+def test_select_closest_records_the_policy_closest_to_the_expert(closest_runs):
+    """After iteration i the recorded policy is, among θ_0 … θ_i, the one whose
+    feature vector μ (as computed at its own iteration) is nearest to μ_E —
+    recomputed here in NumPy from the states' θ and μ."""
+    method, params, _, states, perfs = closest_runs
+    mu_e = np.asarray(states[0].mu_expert, np.float64)
+    thetas = np.stack([np.asarray(s.theta) for s in states], axis=1)             # (R, I + 1, n)
+    dist = np.stack([np.linalg.norm(mu_e - np.asarray(s.mu_last, np.float64), axis=-1)
+                     for s in states], axis=1)                                   # (R, I + 1)
+    not_last = moved = 0
+    for i, (s, perf) in enumerate(zip(states[1:], perfs), start=1):
+        pick = np.argmin(dist[:, :i + 1], axis=1)                                # first of the nearest
+        np.testing.assert_array_equal(s.report_theta, thetas[np.arange(3), pick])
+        np.testing.assert_allclose(s.report_distance, dist[np.arange(3), pick], rtol=1e-5, atol=1e-6)
+        not_last += int(np.sum(pick != i))
+        moved += int(np.sum(pick != 0))
+        # the recorded performance is that policy's, on the run's evaluation key
+        for r in range(3):
+            alone = evaluate(method.env, method.policy, jnp.asarray(thetas[r, pick[r]])[None],
+                             s.eval_key[r], params, CLOSEST.rollouts(method.env))
+            np.testing.assert_allclose(perf.value[r], alone.value, rtol=1e-6)
+            np.testing.assert_array_equal(perf.success[r], alone.success)
+    # Both cases occur: the closest is an earlier policy, and a later one.
+    assert not_last > 0 and moved > 0, (not_last, moved, dist)
+
+
+def test_select_changes_what_is_recorded_not_the_search(closest_runs, short_runs):
+    closest, last = closest_runs[3], short_runs[3]
+    for a, b in zip(closest, last):
+        for name in ("theta", "mu_bar", "mu_last", "distance", "search_value"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    for b in last[1:]:  # "last" records θ_i itself
+        np.testing.assert_array_equal(b.report_theta, b.theta)
+
+
+def test_run_irl_is_the_method_driven_by_hand(closest_runs):
+    """run_irl's points are the recorded policies' performances, iteration by
+    iteration; on mountain car cut at 200 steps a value is a whole number of
+    steps, 200 exactly when the car never reached the top."""
+    method, params, ref, _, perfs = closest_runs
+    env = method.env
+    perf = irl.run_irl(env, params, jax.random.key(3), 3, 4, config=CLOSEST, reference_theta=ref.theta)
+    assert perf.value.shape == (3, 4) and perf.success.shape == (3, 4)
+    np.testing.assert_array_equal(perf.value, np.concatenate([p.value for p in perfs], axis=1))
+    np.testing.assert_array_equal(perf.success, np.concatenate([p.success for p in perfs], axis=1))
+    value, success = np.asarray(perf.value), np.asarray(perf.success)
+    assert CLOSEST.rollouts(env) == 1  # deterministic: one evaluation rollout
+    np.testing.assert_array_equal(value, np.round(value))
+    assert np.all((value >= 1) & (value <= 200))
+    np.testing.assert_array_equal(value[success == 0], 200)
+    assert np.all(value[success == 1] <= 200) and set(np.unique(success)) <= {0.0, 1.0}
 
 
 # --------------------------------------------------------------------------
