@@ -17,6 +17,11 @@ Contenders:
   NumPy, scalar      a per-step Python loop over one trajectory at a time
                      (timed on ``--numpy-policies`` policies, throughput per step)
 
+Before any speed is reported, every contender's step counts (exactly) and final
+positions (to 1e-4) must equal april-jax's for the same policies; the script
+prints the check and stops if one differs. (The README idiom auto-resets: its
+trajectory is the first episode, its final position ``info["final_observation"]``.)
+
 Then the same april-jax rollout sharded over two host devices (a child process
 with ``XLA_FLAGS=--xla_force_host_platform_device_count=2``), and the cancer
 figure (397-parameter net, 11 trajectories per policy, 12 months).
@@ -38,19 +43,20 @@ import time
 import numpy as np
 
 
-def _timeit(fn, args, repeats):
+def _timeit(fn, args, repeats, keep=False):
+    """(compile s, best run s), and with ``keep`` the warm-up call's outputs."""
     import jax
 
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))  # warm-up
+    out = jax.block_until_ready(compiled(*args))  # warm-up
     best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         best = min(best, time.perf_counter() - t0)
-    return compile_s, best
+    return (compile_s, best, out) if keep else (compile_s, best)
 
 
 def _shard(thetas, devices):
@@ -81,9 +87,10 @@ def _ours(P, T, repeats, devices=1):
 
     def run(th):
         traj = rollout_jit(env, pol, th, jax.random.key(1), params)
-        return traj.sensorimotor, traj.valid, traj.outcome
+        return traj.sensorimotor, traj.valid, traj.outcome, traj.length[:, 0], traj.final_state.position[:, 0]
 
-    return _timeit(run, (thetas,), repeats), thetas
+    c, r, out = _timeit(run, (thetas,), repeats, keep=True)
+    return (c, r), thetas, (np.asarray(out[3]), np.asarray(out[4]))
 
 
 def _cancer(P, K, repeats, devices=1):
@@ -139,17 +146,25 @@ def _gymnax(thetas, T, repeats, raw):
                 nobs = jnp.where(done, obs, nobs)
                 nstate = jax.tree.map(lambda o, n: jnp.where(done, o, n), state, nstate)
                 ndone = done | ndone
-            else:
-                # gymnax >= 1.0 returns (obs, state, reward, terminated, truncated, info)
-                nobs, nstate, _, term, trunc, _ = genv.step(k, state, a, gparams)
-                ndone = term | trunc
-            return (nobs, nstate, ndone), (sm, ~done if raw else ndone)
+                return (nobs, nstate, ndone), (sm, ~done)
+            # gymnax >= 1.0 returns (obs, state, reward, terminated, truncated, info); the
+            # finished episode's last observation is info["final_observation"] (for the check)
+            nobs, nstate, _, term, trunc, info = genv.step(k, state, a, gparams)
+            ndone = term | trunc
+            return (nobs, nstate, ndone), (sm, ndone, info["final_observation"][0])
 
-        _, out = jax.lax.scan(body, (obs, state, jnp.bool_(False)), jax.random.split(k_steps, T))
-        return out
+        (_, last, _), out = jax.lax.scan(body, (obs, state, jnp.bool_(False)), jax.random.split(k_steps, T))
+        return out if not raw else (*out, last.position)
 
     keys = jax.random.split(jax.random.key(2), thetas.shape[0])
-    return _timeit(jax.vmap(one_policy), (thetas, keys), repeats)
+    c, r, out = _timeit(jax.vmap(one_policy), (thetas, keys), repeats, keep=True)
+    if raw:  # (sm, valid, final position)
+        valid = np.asarray(out[1])
+        return (c, r), (valid.sum(1), np.asarray(out[2]))
+    # The idiom auto-resets: its trajectory is the first episode, up to the first done.
+    done = np.asarray(out[1])
+    first = np.where(done.any(1), done.argmax(1), T - 1)
+    return (c, r), (first + 1, np.asarray(out[2])[np.arange(len(first)), first])
 
 
 def _mlp_numpy(thetas, H=9):
@@ -186,22 +201,25 @@ def _numpy_vectorised(thetas, T, repeats):
             x = np.where(done, x, nx)
             v = np.where(done, v, nv)
             done = done | (x >= 0.5)
-        return sm, valid
+        return sm, valid, x
 
-    run()
+    _, valid, x = run()
     best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
         run()
         best = min(best, time.perf_counter() - t0)
-    return best
+    return best, (valid.sum(0), x)
 
 
 def _numpy_scalar(thetas, T):
+    """Steps/s of a scalar loop, and each policy's (steps, final position) for the check."""
     w1, b1, w2, b2 = _mlp_numpy(thetas)
     steps = 0
+    per_steps, per_x = [], []
     t0 = time.perf_counter()
     for p in range(w1.shape[0]):
+        start = steps
         x, v = -0.5, 0.0
         sm = []
         for t in range(T):
@@ -217,7 +235,39 @@ def _numpy_scalar(thetas, T):
             steps += 1
             if x >= 0.5:
                 break
-    return steps / (time.perf_counter() - t0)
+        per_steps.append(steps - start)
+        per_x.append(x)
+    return steps / (time.perf_counter() - t0), (np.asarray(per_steps), np.asarray(per_x))
+
+
+#: final positions must agree to this: every contender runs float32 dynamics, but NumPy's
+#: cos and XLA's differ in the last bit, and that drifts over 1000 steps (1.9e-5 seen)
+POSITION_ATOL = 1e-4
+
+
+def check_same(results, P, T):
+    """Every contender's step counts and final positions equal april-jax's, policy by policy.
+
+    Fails loudly (SystemExit) before any speed is reported if one differs.
+    """
+    ref_steps, ref_x = results["april-jax"]
+    reached = int(np.sum(ref_steps < T))
+    print(f"check: april-jax: {P} policies, {reached} reach the goal within {T} steps "
+          f"(steps {int(ref_steps.min())}-{int(ref_steps.max())}, mean {ref_steps.mean():.0f})")
+    bad = []
+    for name, (steps, x) in results.items():
+        if name == "april-jax":
+            continue
+        n = len(steps)
+        same_steps = steps == ref_steps[:n]
+        dx = np.abs(np.asarray(x, np.float64) - ref_x[:n])
+        print(f"check: {name} on {n} policies: step counts equal for {int(same_steps.sum())}, final positions "
+              f"within {POSITION_ATOL:g} for {int(np.sum(dx <= POSITION_ATOL))} (max difference {dx.max():.1e})")
+        if not same_steps.all() or not np.all(dx <= POSITION_ATOL):
+            bad.append(name)
+    if bad:
+        raise SystemExit(f"throughput_rollout: {', '.join(bad)} did not compute what april-jax computed "
+                         f"(see the check lines): no speed is reported")
 
 
 def _child(args):
@@ -225,7 +275,7 @@ def _child(args):
     import jax
 
     n = len(jax.devices())
-    (c1, r1), _ = _ours(args.policies, args.steps, args.repeats, devices=n)
+    (c1, r1), _, _ = _ours(args.policies, args.steps, args.repeats, devices=n)
     c2, r2 = _cancer(args.policies, 11, args.repeats, devices=n)
     print(json.dumps(dict(devices=n, mc=[c1, r1], cancer=[c2, r2])))
 
@@ -252,17 +302,18 @@ def main():
     work = P * T
     print(f"jax {jax.__version__}, devices {jax.devices()}, {os.cpu_count()} CPUs")
     print(f"mountain car: {P} policies x {T} steps = {work:,} steps (37-parameter net)")
-    rows = []
-    (c, r), thetas = _ours(P, T, args.repeats)
+    rows, results = [], {}
+    (c, r), thetas, results["april-jax"] = _ours(P, T, args.repeats)
     rows.append(("april-jax rollout", c, work / r))
     for raw, label in ((False, "gymnax MountainCar-v0, README idiom (env.step)"),
                        (True, "gymnax step_env, no auto-reset, same harness")):
-        c, r = _gymnax(thetas, T, args.repeats, raw)
+        (c, r), results[label] = _gymnax(thetas, T, args.repeats, raw)
         rows.append((label, c, work / r))
-    r = _numpy_vectorised(thetas, T, max(1, args.repeats // 2))
+    r, results["NumPy vectorised"] = _numpy_vectorised(thetas, T, max(1, args.repeats // 2))
     rows.append(("NumPy per-step loop, vectorised over policies", 0.0, work / r))
-    sps = _numpy_scalar(thetas[: args.numpy_policies], T)
+    sps, results["NumPy scalar"] = _numpy_scalar(thetas[: args.numpy_policies], T)
     rows.append((f"NumPy per-step loop, one trajectory at a time ({args.numpy_policies} policies)", 0.0, sps))
+    check_same(results, P, T)
 
     cc, cr = _cancer(P, 11, args.repeats)
     cancer_work = P * 11 * 12
