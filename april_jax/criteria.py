@@ -57,22 +57,21 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
       chunk: trajectories solved together (static). The problems of a chunk
         run in one vmapped loop until its slowest member converges, and the
         chunks run one after the other: small chunks waste fewer steps and
-        keep their Gram matrices in cache (44, four candidates of K = 11, was
-        2.6x faster than one batch of 2816 in benchmarks/throughput_aeus.py).
+        keep their Gram matrices in cache (44: four candidates of K = 11).
       method: ``"chunked"`` (static chunks, above) or ``"queue"``: the work
         queue of :func:`ranksvm.solve_pairs`, which refills a slot as soon as
-        its problem converges. The queue wins when many problems are trivial
-        (a new constraint the archive's ``w`` already meets with margin ≥ 1
-        converges at once): 7x faster on the Fig. 1 pool at 20 constraints;
-        the chunks win on few candidates of many trajectories
-        (benchmarks/throughput_aeus.py). Same values up to the tolerance.
+        its problem converges. The queue gains most when many problems are
+        trivial (a new constraint the archive's ``w`` already meets with
+        margin ≥ 1 converges at once), as on the Fig. 1 pool;
+        benchmarks/throughput_aeus.py times both. Same values up to the
+        tolerance.
       dedup: with ``method="queue"``, solve each distinct behaviour vector
         once (static). Identical trajectories are common — on cancer, two
         trajectories of a policy that die in the same month, or survive,
         have the same vector; on mountain car, offspring that move the same
         way — and equal vectors have equal brackets, so the result is the
-        same, computed from about a third of the problems on cancer
-        (benchmarks/throughput_loop.py).
+        same, computed from fewer problems (benchmarks/throughput_loop.py
+        times the loop's generation with and without).
       warm: the pair problems' warm start (static, :data:`ranksvm.WARM_STARTS`):
         ``"archive"`` (FISTA from the archive's solution) or ``"path"`` (the
         active-set path from it, then FISTA only where the path's point fails

@@ -273,8 +273,9 @@ def lipschitz_bound(gram: Array, steps: int = 3) -> Array:
     ``λ_max(Q) ≤ ρ(|Q|) ≤ max_i (|Q| v)_i / v_i`` for every positive ``v``
     (Perron–Frobenius and the Collatz–Wielandt formula: the right side is the
     ``v``-weighted ∞-norm of ``|Q|``). ``v = 1`` gives Gershgorin's max absolute
-    row sum; each further power-iteration step on ``|Q|`` tightens it (on
-    behaviour-like problems from 1.57× λ_max to 1.16× after three). The minimum
+    row sum; each further power-iteration step on ``|Q|`` tightens it
+    (benchmarks/throughput_ranksvm.py prints the mean bound / λ_max on its
+    behaviour-like problems for one vector and for three). The minimum
     over the ``steps`` vectors tried is returned, so the bound is never looser than
     Gershgorin's, and it is provable, not estimated.
 
