@@ -13,6 +13,7 @@ from april_jax.es import ESConfig, one_plus_lambda
 from april_jax.evaluate import evaluate
 from april_jax.loop import APRILConfig, APRILMethod, EmulatedExpert, NoisyExpert
 from april_jax.policy import MLPPolicy
+from april_jax.rollout import rollout
 from tiny_env import Reach
 
 ENV = Reach()
@@ -168,8 +169,24 @@ def test_cluster_overflow_is_counted_and_reported():
         res = _run(2, config=cfg)
     assert res.health["dropped_clusters"].shape == (2,)
     assert np.all(res.health["dropped_clusters"] > 0)
-    np.testing.assert_array_equal(res.health["dropped_clusters"],
-                                  res.state.archive.clusters.n_dropped)
+    # Counted again from scratch: replay each run's demonstrations (Reach is
+    # deterministic) through a plain-Python leader pass with a 2-centre buffer.
+    arch = res.state.archive
+    for r in range(2):
+        n_demos = int(arch.ranking.count[r])
+        traj = rollout(ENV, POLICY, arch.theta[r, :n_demos], jax.random.key(0), PARAMS)
+        sm, valid = np.asarray(traj.sensorimotor[:, 0]), np.asarray(traj.valid[:, 0])
+        shared, dropped = [], 0
+        for points in (sm[i][valid[i]] for i in range(n_demos)):
+            new = []
+            for x in points:  # a step within eps of a centre joins it, else founds one
+                if not any(np.linalg.norm(x - c) < cfg.eps for c in shared + new):
+                    new.append(x)
+            room = cfg.cluster_capacity - len(shared)
+            shared += new[:room]
+            dropped += max(0, len(new) - room)
+        assert len(shared) == cfg.cluster_capacity
+        assert int(res.health["dropped_clusters"][r]) == dropped, (r, dropped)
 
 
 def test_health_counts_are_zero_on_a_healthy_run(six_runs):
@@ -218,8 +235,45 @@ def test_interrupted_run_resumes_bit_for_bit(tmp_path, six_runs):
     with np.load(path, allow_pickle=False) as data:  # readable without pickle
         assert int(data["meta:points"]) == 4
     resumed = _run(6, checkpoint=path, resume=True)
-    np.testing.assert_array_equal(resumed.value, six_runs.value)
-    np.testing.assert_array_equal(resumed.success, six_runs.success)
+    assert_same_results(resumed, six_runs)
+
+
+def _leaves(tree):
+    """Every leaf with its path, PRNG keys as their key data, as numpy arrays."""
+    out = {}
+    for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        if jnp.issubdtype(leaf.dtype, jax.dtypes.prng_key):
+            leaf = jax.random.key_data(leaf)
+        out[jax.tree_util.keystr(path)] = np.asarray(leaf)
+    return out
+
+
+def assert_same_results(a, b):
+    """Bit for bit: every leaf of the final state, and the raw result arrays."""
+    assert jax.tree.structure(a.state) == jax.tree.structure(b.state)
+    left, right = _leaves(a.state), _leaves(b.state)
+    assert list(left) == list(right) and len(left) > 10
+    for name in left:
+        assert left[name].dtype == right[name].dtype, name
+        np.testing.assert_array_equal(left[name], right[name], err_msg=f"state{name}", strict=True)
+    np.testing.assert_array_equal(a.value, b.value, strict=True)
+    np.testing.assert_array_equal(a.success, b.success, strict=True)
+    for field in ("extras", "health"):
+        x, y = getattr(a, field), getattr(b, field)
+        assert set(x) == set(y), field
+        for name in x:
+            np.testing.assert_array_equal(x[name], y[name], err_msg=f"{field}[{name}]", strict=True)
+
+
+def test_the_bit_for_bit_check_sees_one_changed_bit(six_runs):
+    """assert_same_results fails on a state that differs in one leaf by one ulp."""
+    theta = np.asarray(six_runs.state.archive.theta)
+    bumped = theta.copy()
+    bumped.flat[7] = np.nextafter(bumped.flat[7], np.float32(np.inf))
+    state = dataclasses.replace(six_runs.state, archive=dataclasses.replace(
+        six_runs.state.archive, theta=jnp.asarray(bumped)))
+    with pytest.raises(AssertionError, match="theta"):
+        assert_same_results(six_runs._replace(state=state), six_runs)
 
 
 def test_resume_refuses_another_configuration(tmp_path):
