@@ -143,6 +143,17 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
     r = subprocess.run(cli + args + ["--out", str(killed), "--resume"], env=killed_env, cwd=ROOT,
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
+    # Bit for bit: the final checkpoint holds every leaf of the final state
+    # ("state…", "key:state…") and the raw result arrays ("curve:…").
+    with np.load(ck, allow_pickle=False) as a, \
+            np.load(whole / "checkpoints" / ck.name, allow_pickle=False) as b:
+        assert sorted(a.files) == sorted(b.files)
+        leaves = [f for f in a.files if not f.startswith("meta:")]
+        assert sum(f.startswith(("state", "key:state")) for f in leaves) > 10
+        assert {"curve:value", "curve:success"} <= set(leaves)
+        for name in leaves + ["meta:points", "meta:fingerprint"]:
+            np.testing.assert_array_equal(a[name], b[name], err_msg=name, strict=True)
+        assert int(a["meta:points"]) == 12
     assert _rows(killed / "results.csv") == _rows(whole / "results.csv")
     assert _rows(killed / "results_health.csv") == _rows(whole / "results_health.csv")
 
