@@ -1,12 +1,22 @@
-"""Small argument checks shared by the algorithm's modules (Python level, before compiling)."""
+"""Small helpers shared by the algorithm's modules: argument checks (Python
+level, before compiling), the pytree dataclass, the working float dtype.
+
+The integer checks and the pytree dataclass are the env contract's own
+(:mod:`envs.base`), re-exported here so that an env and the algorithm validate
+alike; the import goes this way only (``envs`` imports nothing from april_jax).
+"""
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
+import jax.numpy as jnp
 
-def check_positive_int(name: str, value: Any, where: str) -> None:
-    """Raise ``ValueError`` unless ``value`` is a Python int >= 1."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{where}: {name} must be an integer >= 1, got {value!r}")
+from envs.base import check_int, check_positive_int, pytree_dataclass
+
+__all__ = ["check_int", "check_positive_int", "float_dtype", "pytree_dataclass"]
+
+
+def float_dtype(x: Any):
+    """float32 unless the input is already a wider float (float64 under x64)."""
+    return jnp.promote_types(jnp.result_type(x), jnp.float32)

@@ -15,7 +15,14 @@ Two layers:
   and the shared sensorimotor clusters: the state of an APRIL run.
 
 Constraint ``i`` says ``u[winner_i] ≻ u[loser_i]``; its row is
-``u[winner_i] − u[loser_i]``. A demonstration after the first adds one
+``u[winner_i] − u[loser_i]``.
+
+Batched archives. :func:`april_jax.run` returns every run's archive stacked
+(``res.state.archive``: each leaf with a leading run axis R). The read-only
+views (:attr:`Ranking.mask`, :meth:`Ranking.rows`, :meth:`Ranking.best_vector`,
+:attr:`Archive.best_theta`) work on any leading batch axes and return them
+first; the updates (:func:`add`, :func:`demonstrate`) take one run (``vmap``
+them) and raise on a batched one. ``res.archive(r)`` is run r's archive. A demonstration after the first adds one
 constraint against the best so far — unless its vector equals the best's
 (SPEC §4 "Duplicates"): then it carries no information, no constraint is added
 (a zero row would add a constant C to every later F) and ``n_duplicates``
@@ -30,15 +37,31 @@ import jax.numpy as jnp
 
 from april_jax import ranksvm
 from april_jax.behaviour import Behaviour, Clusters, commit, init_clusters
-from april_jax._checks import check_positive_int
+from april_jax._checks import check_positive_int, pytree_dataclass
 
 
-def _pytree_dataclass(cls):
-    cls = dataclasses.dataclass(frozen=True)(cls)
-    return jax.tree_util.register_dataclass(cls)
+def _take(x: jax.Array, i: jax.Array) -> jax.Array:
+    """``x[..., i, :]`` per batch member: x (..., N, k), i (...) → (..., k)."""
+    return jnp.take_along_axis(x, i[..., None, None], axis=-2)[..., 0, :]
 
 
-@_pytree_dataclass
+def _pad_last(x: jax.Array, dim: int | None, have: int, where: str) -> jax.Array:
+    if dim is None or dim == have:
+        return x
+    if dim < have:
+        raise ValueError(f"{where}: dim must be >= {have}, got {dim}")
+    return jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, dim - have)])
+
+
+def _check_unbatched(ranking: "Ranking", where: str) -> None:
+    shape = jnp.shape(ranking.count)
+    if shape != ():
+        raise ValueError(
+            f"{where}: ranking must be one run's (count of shape ()), got a batch of shape "
+            f"{shape}; vmap over the runs, or take one run with Results.archive(r)")
+
+
+@pytree_dataclass
 class Ranking:
     """Demonstrated vectors and the expert's answers (fixed capacity N).
 
@@ -73,8 +96,9 @@ class Ranking:
 
     @property
     def mask(self) -> jax.Array:
-        """(N − 1,) bool, the real constraint rows."""
-        return jnp.arange(self.capacity - 1) < self.n_constraints
+        """(..., N − 1) bool, the real constraint rows (any leading batch axes)."""
+        n = self.n_constraints[..., None]
+        return jnp.arange(self.capacity - 1).reshape((1,) * (n.ndim - 1) + (-1,)) < n
 
     @property
     def full(self) -> jax.Array:
@@ -82,24 +106,21 @@ class Ranking:
         return self.count >= self.capacity
 
     def rows(self, dim: int | None = None) -> jax.Array:
-        """(N − 1, dim) constraint rows ``u[winner] − u[loser]`` (0 where masked).
+        """(..., N − 1, dim) constraint rows ``u[winner] − u[loser]`` (0 where masked).
 
         ``dim`` ≥ D pads with zeros: archived vectors are 0 on the private
         dimensions of candidate trajectories (SPEC §2).
         """
-        d = jnp.where(self.mask[:, None], self.u[self.winner] - self.u[self.loser], 0.0)
-        if dim is not None and dim != self.dim:
-            if dim < self.dim:
-                raise ValueError(f"Ranking.rows: dim must be >= {self.dim}, got {dim}")
-            d = jnp.pad(d, ((0, 0), (0, dim - self.dim)))
-        return d
+        def pick(i):
+            return jnp.take_along_axis(self.u, i[..., None], axis=-2)
+
+        d = jnp.where(self.mask[..., None], pick(self.winner) - pick(self.loser), 0.0)
+        return _pad_last(d, dim, self.dim, "Ranking.rows")
 
     def best_vector(self, dim: int | None = None) -> jax.Array:
-        """(dim,) the best vector, zero-padded to ``dim``."""
-        u = self.u[jnp.maximum(self.best, 0)]
-        if dim is not None and dim != self.dim:
-            u = jnp.pad(u, (0, dim - self.dim))
-        return u
+        """(..., dim) the best vector, zero-padded to ``dim``."""
+        u = _take(self.u, jnp.maximum(self.best, 0))
+        return _pad_last(u, dim, self.dim, "Ranking.best_vector")
 
 
 def init_ranking(capacity: int, dim: int) -> Ranking:
@@ -139,6 +160,7 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
       new_wins: () bool, the expert's answer "``u_new`` beats ``u_best``".
       C: RankSVM soft-margin weight.
     """
+    _check_unbatched(ranking, "add")
     i = ranking.count
     room = i < ranking.capacity
     first = i == 0
@@ -173,7 +195,7 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
                             ranking.objective))
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class Archive:
     """The state of one APRIL run (SPEC §1).
 
@@ -190,7 +212,8 @@ class Archive:
 
     @property
     def best_theta(self) -> jax.Array:
-        return self.theta[jnp.maximum(self.ranking.best, 0)]
+        """(..., n) the best demonstration's policy parameters (any leading batch axes)."""
+        return _take(self.theta, jnp.maximum(self.ranking.best, 0))
 
 
 def init_archive(capacity: int, num_params: int, cluster_capacity: int,
@@ -241,6 +264,7 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
       horizon: T, needed (static) when the archive has a terminal cluster
         (:func:`init_archive` with ``terminal=True``).
     """
+    _check_unbatched(archive.ranking, "demonstrate")
     committed = commit(archive.clusters, behaviour)
     u = committed.u
     if archive.ranking.dim == archive.clusters.capacity + 1:

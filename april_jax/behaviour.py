@@ -67,15 +67,15 @@ is ever written past capacity or wrapped around. The loop turns
 
 from __future__ import annotations
 
-import dataclasses
 import functools
-import numbers
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+
+from april_jax._checks import check_int, pytree_dataclass
 
 __all__ = [
     "DEFAULT_CAPACITY",
@@ -109,13 +109,7 @@ UNASSIGNED: int = -1
 """Assignment index of an invalid step (and of a committed step whose centre was dropped)."""
 
 
-def _pytree_dataclass(cls):
-    cls = dataclasses.dataclass(frozen=True)(cls)
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
-
-
-@_pytree_dataclass
+@pytree_dataclass
 class Clusters:
     """The archive's shared ε-means centres: a fixed-capacity buffer.
 
@@ -158,7 +152,7 @@ class Clusters:
         return self.n_dropped > 0
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class Behaviour:
     """A trajectory's behaviour against an archive, with its private clusters.
 
@@ -207,7 +201,7 @@ class Behaviour:
         return self.n_overflow > 0
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class Committed:
     """What :func:`commit` returns.
 
@@ -228,14 +222,6 @@ class Committed:
 # --------------------------------------------------------------------------
 # Validation (Python level, before anything compiles)
 # --------------------------------------------------------------------------
-
-
-def _check_int(name: str, value: Any, *, minimum: int, where: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{where}: {name} must be an int >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{where}: {name} must be an int >= {minimum}, got {value}")
-    return int(value)
 
 
 def _check_eps(eps: Any, where: str) -> None:
@@ -290,14 +276,14 @@ def _check_method(method: Any, where: str) -> None:
 
 def default_private_capacity(horizon: int) -> int:
     """Private slots for a horizon T: ``min(64, T)`` (SPEC §2)."""
-    horizon = _check_int("horizon", horizon, minimum=1, where="default_private_capacity")
+    horizon = check_int("horizon", horizon, 1, "default_private_capacity")
     return min(DEFAULT_PRIVATE_CAPACITY, horizon)
 
 
 def _resolve_private_capacity(private_capacity: Any, horizon: int, where: str) -> int:
     if private_capacity is None:
         return min(DEFAULT_PRIVATE_CAPACITY, horizon)
-    return _check_int("private_capacity", private_capacity, minimum=1, where=where)
+    return check_int("private_capacity", private_capacity, 1, where)
 
 
 # --------------------------------------------------------------------------
@@ -315,8 +301,8 @@ def init_clusters(capacity: int, dim: int) -> Clusters:
     Returns:
       ``Clusters`` with zero centres (K_max, S), ``count = 0``, ``n_dropped = 0``.
     """
-    capacity = _check_int("capacity", capacity, minimum=1, where="init_clusters")
-    dim = _check_int("dim", dim, minimum=1, where="init_clusters")
+    capacity = check_int("capacity", capacity, 1, "init_clusters")
+    dim = check_int("dim", dim, 1, "init_clusters")
     return Clusters(
         centres=jnp.zeros((capacity, dim), jnp.float32),
         count=jnp.zeros((), jnp.int32),

@@ -92,6 +92,26 @@ class Results(NamedTuple):
     seconds: list[float]
     health: dict[str, np.ndarray] = {}
 
+    def _archives(self, where: str):
+        archive = getattr(self.state, "archive", None)
+        if archive is None:
+            raise ValueError(f"Results.{where}: this method's state ({type(self.state).__name__}) "
+                             f"has no archive; only APRIL's results (april_jax.run) have one")
+        return archive
+
+    @property
+    def best_theta(self) -> np.ndarray:
+        """(R, n) numpy, each run's best demonstrated policy parameters."""
+        return np.asarray(self._archives("best_theta").best_theta)
+
+    def archive(self, r: int) -> Any:
+        """Run ``r``'s :class:`~april_jax.archive.Archive`, unbatched (``0 ≤ r < R``)."""
+        batched = self._archives("archive")
+        runs = self.value.shape[0]
+        if isinstance(r, (bool, np.bool_)) or not isinstance(r, (int, np.integer)) or not 0 <= r < runs:
+            raise ValueError(f"Results.archive: r must be an integer in [0, {runs}), got {r!r}")
+        return jax.tree.map(lambda x: x[int(r)], batched)
+
 
 class Progress:
     """A dependency-free progress line on stderr (``\\r``-updated on a terminal)."""
@@ -417,8 +437,9 @@ def run(env: Any, config: Any = None, key: jax.Array | int = 0, *, runs: int = 1
 
     Returns:
       :class:`Results`: per-run, per-query true performance of the best
-      policy, and the final state (``results.state.archive`` holds each run's
-      archive).
+      policy, and the final state (``results.state.archive`` holds every
+      run's archive, stacked; ``results.archive(r)`` is run r's alone and
+      ``results.best_theta`` the (R, n) best policies).
     """
     from april_jax.loop import APRILConfig, APRILMethod
     from april_jax.policy import MLPPolicy

@@ -75,6 +75,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from april_jax import es
+from april_jax._checks import pytree_dataclass
 from april_jax.behaviour import (
     DEFAULT_CAPACITY,
     DEFAULT_EPS,
@@ -102,11 +103,6 @@ SELECT: tuple[str, ...] = ("last", "closest")
 
 DEFAULT_ES: es.ESConfig = es.ESConfig(popsize=10, budget=200, sigma0=None, restarts=1)
 """APRIL's self-training settings (SPEC §4), reused by the policy search."""
-
-
-def _pytree_dataclass(cls):
-    cls = dataclasses.dataclass(frozen=True)(cls)
-    return jax.tree_util.register_dataclass(cls)
 
 
 def _bad_int(value: Any, minimum: int) -> bool:
@@ -190,7 +186,7 @@ class IRLConfig:
         return default_private_capacity(horizon) if self.private_capacity is None else self.private_capacity
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class IRLState:
     """State of R independent runs (leading axis R on every leaf).
 

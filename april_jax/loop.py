@@ -41,6 +41,8 @@ import jax.numpy as jnp
 
 from april_jax import archive as archive_lib
 from april_jax import criteria, ranksvm
+from april_jax._checks import check_int as _int
+from april_jax._checks import pytree_dataclass
 from april_jax.behaviour import (
     DEFAULT_CAPACITY,
     DEFAULT_EPS,
@@ -67,19 +69,6 @@ __all__ = [
 
 CRITERIA = ("aeus", "utility")
 """Self-training criteria: AEUS (the paper) or the plain utility J_t (PPL, the ablation)."""
-
-
-def _pytree_dataclass(cls):
-    cls = dataclasses.dataclass(frozen=True)(cls)
-    return jax.tree_util.register_dataclass(cls)
-
-
-def _int(name, value, minimum, where, allow_none=False):
-    if allow_none and value is None:
-        return
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{where}: {name} must be an integer >= {minimum}"
-                         f"{' or None' if allow_none else ''}, got {value!r}")
 
 
 def _positive(name, value, where):
@@ -272,7 +261,7 @@ class APRILConfig:
                              f"got {self.aeus_warm!r}")
 
 
-@_pytree_dataclass
+@pytree_dataclass
 class APRILState:
     """The state of R runs (every leaf has a leading run axis R).
 

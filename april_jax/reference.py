@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from april_jax import es
+from april_jax._checks import check_int
 from april_jax.evaluate import evaluate
 from april_jax.policy import MLPPolicy
 from april_jax.rollout import rollout_jit
@@ -106,11 +107,11 @@ class ReferenceSearch:
 
     def __post_init__(self):
         for name in ("budget", "popsize", "chains", "rounds"):
-            _check_int(name, getattr(self, name), 1, "ReferenceSearch")
+            check_int(name, getattr(self, name), 1, "ReferenceSearch")
         if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
             raise ValueError(f"ReferenceSearch: seed must be an integer >= 0, got {self.seed!r}")
         if self.eval_rollouts is not None:
-            _check_int("eval_rollouts", self.eval_rollouts, 1, "ReferenceSearch")
+            check_int("eval_rollouts", self.eval_rollouts, 1, "ReferenceSearch")
         for name in ("sigma0", "init_std"):
             value = getattr(self, name)
             if not isinstance(value, numbers.Real) or not 0.0 < value < math.inf:
@@ -147,11 +148,6 @@ class Reference:
 
     theta: np.ndarray
     meta: dict
-
-
-def _check_int(name: str, value: Any, minimum: int, where: str) -> None:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-        raise ValueError(f"{where}: {name} must be an integer >= {minimum}, got {value!r}")
 
 
 # --------------------------------------------------------------------------

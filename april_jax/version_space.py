@@ -94,13 +94,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import numbers
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+
+from april_jax._checks import check_int, float_dtype
 
 __all__ = [
     "DEFAULT_CHUNK",
@@ -261,11 +262,11 @@ class SamplerConfig:
 
     def __post_init__(self):
         where = "SamplerConfig"
-        _check_int("num_chains", self.num_chains, 1, where)
-        _check_int("samples_per_chain", self.samples_per_chain, 1, where)
-        _check_int("burn_in", self.burn_in, 0, where)
-        _check_int("thin", self.thin, 1, where)
-        _check_int("fallback_iters", self.fallback_iters, 1, where)
+        check_int("num_chains", self.num_chains, 1, where)
+        check_int("samples_per_chain", self.samples_per_chain, 1, where)
+        check_int("burn_in", self.burn_in, 0, where)
+        check_int("thin", self.thin, 1, where)
+        check_int("fallback_iters", self.fallback_iters, 1, where)
         _check_directions(self.directions, where)
 
     @property
@@ -282,14 +283,6 @@ class SamplerConfig:
 # --------------------------------------------------------------------------- #
 # Validation (eager, before anything is traced).
 # --------------------------------------------------------------------------- #
-
-
-def _check_int(name: str, value: Any, minimum: int, where: str) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{where}: {name} must be an int >= {minimum}, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{where}: {name} must be an int >= {minimum}, got {value}")
-    return int(value)
 
 
 def _check_directions(directions: Any, where: str) -> None:
@@ -321,11 +314,6 @@ def _check_constraints(diffs: Any, mask: Any, where: str) -> tuple[int, int]:
     return t, d
 
 
-def _float_dtype(x: Any):
-    """float32 unless the input is already a wider float (float64 under x64)."""
-    return jnp.promote_types(jnp.result_type(x), jnp.float32)
-
-
 # --------------------------------------------------------------------------- #
 # Building blocks.
 # --------------------------------------------------------------------------- #
@@ -345,8 +333,8 @@ def uniform_ball(key: Array, num: int, dim: int, dtype=jnp.float32) -> Array:
     uniform and ``P(‖w‖ ≤ r) = r^d``. This is ``V`` before any constraint, the
     ``previous`` samples of the study's first iteration.
     """
-    _check_int("num", num, 1, "uniform_ball")
-    _check_int("dim", dim, 1, "uniform_ball")
+    check_int("num", num, 1, "uniform_ball")
+    check_int("dim", dim, 1, "uniform_ball")
     k_dir, k_rad = jax.random.split(key)
     z = jax.random.normal(k_dir, (num, dim), dtype)
     radius = jax.random.uniform(k_rad, (num, 1), dtype) ** (1.0 / dim)
@@ -431,7 +419,7 @@ def _run_chains(key, rows, active, start, num_records, thin, burn_in, shared) ->
 
 @functools.partial(jax.jit, static_argnames=("num_records", "thin", "burn_in", "shared"))
 def _hit_and_run(key, diffs, mask, start, *, num_records, thin, burn_in, shared):
-    rows, active = _active_rows(diffs, mask, _float_dtype(start))
+    rows, active = _active_rows(diffs, mask, float_dtype(start))
     return _run_chains(key, rows, active, start, num_records, thin, burn_in, shared)
 
 
@@ -471,9 +459,9 @@ def hit_and_run(
     where = "hit_and_run"
     _, d = _check_constraints(diffs, mask, where)
     _check_matrix("start", start, where, cols=d)
-    _check_int("num_steps", num_steps, 1, where)
-    _check_int("thin", thin, 1, where)
-    _check_int("burn_in", burn_in, 0, where)
+    check_int("num_steps", num_steps, 1, where)
+    check_int("thin", thin, 1, where)
+    check_int("burn_in", burn_in, 0, where)
     _check_directions(directions, where)
     if num_steps % thin:
         raise ValueError(f"{where}: num_steps ({num_steps}) must be a multiple of thin ({thin})")
@@ -548,7 +536,7 @@ def _max_margin(rows: Array, active: Array, num_iters: int) -> MaxMargin:
 
 @functools.partial(jax.jit, static_argnames=("num_iters",))
 def _max_margin_direction(diffs, mask, *, num_iters):
-    rows, active = _active_rows(diffs, mask, _float_dtype(diffs))
+    rows, active = _active_rows(diffs, mask, float_dtype(diffs))
     return _max_margin(rows, active, num_iters)
 
 
@@ -571,7 +559,7 @@ def max_margin_direction(diffs: Array, mask: Array, num_iters: int = 200) -> Max
       A :class:`MaxMargin`.
     """
     _check_constraints(diffs, mask, "max_margin_direction")
-    _check_int("num_iters", num_iters, 1, "max_margin_direction")
+    check_int("num_iters", num_iters, 1, "max_margin_direction")
     return _max_margin_direction(diffs, mask, num_iters=num_iters)
 
 
@@ -634,7 +622,7 @@ def _restart(key, previous, rows, active, num_chains, fallback_iters) -> Restart
 
 @functools.partial(jax.jit, static_argnames=("num_chains", "fallback_iters"))
 def _restart_points(key, previous, diffs, mask, *, num_chains, fallback_iters):
-    rows, active = _active_rows(diffs, mask, _float_dtype(previous))
+    rows, active = _active_rows(diffs, mask, float_dtype(previous))
     return _restart(key, previous, rows, active, num_chains, fallback_iters)
 
 
@@ -672,14 +660,14 @@ def restart_points(
     where = "restart_points"
     _, d = _check_constraints(diffs, mask, where)
     _check_matrix("previous", previous, where, cols=d)
-    _check_int("num_chains", num_chains, 1, where)
-    _check_int("fallback_iters", fallback_iters, 1, where)
+    check_int("num_chains", num_chains, 1, where)
+    check_int("fallback_iters", fallback_iters, 1, where)
     return _restart_points(key, previous, diffs, mask, num_chains=num_chains, fallback_iters=fallback_iters)
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
 def _sample_version_space(key, diffs, mask, previous, *, config):
-    rows, active = _active_rows(diffs, mask, _float_dtype(previous))
+    rows, active = _active_rows(diffs, mask, float_dtype(previous))
     k_start, k_run = jax.random.split(key)
     rs = _restart(k_start, previous, rows, active, config.num_chains, config.fallback_iters)
     hr = _run_chains(
@@ -737,7 +725,7 @@ def _check_pool(pool: Any, u_best: Any, where: str) -> tuple[int, int]:
 
 @functools.partial(jax.jit, static_argnames=("chunk_size",))
 def _eeus(samples, pool, u_best, *, chunk_size):
-    dtype = jnp.promote_types(_float_dtype(samples), _float_dtype(pool))
+    dtype = jnp.promote_types(float_dtype(samples), float_dtype(pool))
     samples = jnp.asarray(samples, dtype)
     pool = jnp.asarray(pool, dtype)
     u_best = jnp.asarray(u_best, dtype)
@@ -786,7 +774,7 @@ def _resolve_chunk(chunk_size: Any, n: int, where: str) -> int:
     if chunk_size is None:  # the largest divisor of n up to DEFAULT_CHUNK, if not tiny
         best = max(c for c in range(1, min(n, DEFAULT_CHUNK) + 1) if n % c == 0)
         return best if best >= DEFAULT_CHUNK // 10 else n
-    _check_int("chunk_size", chunk_size, 1, where)
+    check_int("chunk_size", chunk_size, 1, where)
     if chunk_size < n and n % chunk_size:
         raise ValueError(f"{where}: chunk_size ({chunk_size}) must divide the number of samples ({n})")
     return min(chunk_size, n)
@@ -850,10 +838,10 @@ def select_eeus(
     _check_bool_vector("queried_mask", queried_mask, m, where)
     chunk_size = _resolve_chunk(chunk_size, n, where)
     if screen is not None:
-        _check_int("screen", screen, 1, where)
+        check_int("screen", screen, 1, where)
         if n % screen:
             raise ValueError(f"{where}: screen ({screen}) must divide the number of samples ({n})")
-        _check_int("finalists", finalists, 1, where)
+        check_int("finalists", finalists, 1, where)
         if finalists > m:
             raise ValueError(f"{where}: finalists must be <= the pool size {m}, got {finalists}")
     return _select_eeus(

@@ -110,10 +110,26 @@ def check_concrete(name: str, value: Any, *, minimum: float, strict: bool,
         )
 
 
+def check_int(name: str, value: Any, minimum: int, where: str, *,
+              allow_none: bool = False) -> int | None:
+    """Return ``value`` as an int; raise ``ValueError`` unless it is an integer
+    (not a bool) ``>= minimum`` (or None, with ``allow_none``).
+
+    The one integer check of the project: the envs use it, and the algorithm
+    (``april_jax._checks``) re-exports it, since envs import nothing from april_jax.
+    """
+    if allow_none and value is None:
+        return None
+    if (isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral)
+            or value < minimum):
+        raise ValueError(f"{where}: {name} must be an integer >= {minimum}"
+                         f"{' or None' if allow_none else ''}, got {value!r}")
+    return int(value)
+
+
 def check_positive_int(name: str, value: Any, where: str) -> None:
-    """Raise ``ValueError`` unless ``value`` is a Python int >= 1."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{where}: {name} must be an integer >= 1, got {value!r}")
+    """Raise ``ValueError`` unless ``value`` is an integer (not a bool) >= 1."""
+    check_int(name, value, 1, where)
 
 
 class Environment(Generic[State, Params, Outcome]):
