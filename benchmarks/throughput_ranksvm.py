@@ -1,8 +1,35 @@
 """Throughput of the batched RankSVM solver (april_jax.ranksvm, SPEC §3, issue 3).
 
-Problems are behaviour-like: each has its own pool of 41 sparse vectors on the
-simplex (5–20 non-zero coordinates of D, Dirichlet(1) weights) and t rows
-``u_a − u_b`` for random pairs a ≠ b. Compared, on the same problems:
+The headline (last line, ``HEADLINE: ...``) is the AEUS pair problems of
+archives recorded from real runs, every contender on the same problems:
+
+* the cases: ``benchmarks/data/pair_cases.npz``, written by
+  ``benchmarks/pair_cases.py`` (``--record`` re-records them in this process):
+  archives of APRIL runs on mountain car and cancer snapshotted after several
+  queries, each with one self-training generation's distinct candidate
+  behaviour vectors, and rankings of the Fig. 1 study (d = 20 and 100) with
+  pool points not yet queried; each candidate gives two problems (archive +
+  (u ≻ u_best), archive + (u_best ≻ u));
+* ours: ``ranksvm.solve_pairs`` from the archive's own solution, with the
+  active-set path (``warm="path"``, the headline) and with FISTA from it
+  (``warm="archive"``), one jitted call per archive; and the path under one
+  ``lax.map`` over the archives. Compile time apart; run time the median of
+  the timed passes over all cases;
+* cvxpy, one problem at a time, (P) with the rows a ``cp.Parameter`` (one
+  problem per shape, canonicalised before the timing) and ``warm_start=True``
+  (OSQP starts from the last solution; Clarabel reuses its workspace): Clarabel
+  (the accuracy reference), OSQP at cvxpy's defaults and at eps 1e-6, and OSQP
+  cold; the settings take turns archive by archive. The baseline is the fastest
+  whose objectives are within 1e-4 of Clarabel's (or as close as ours);
+* for scale, OSQP called directly on the dual box QP, warm-started.
+
+Every objective is checked against Clarabel's before any speed is printed; the
+script stops if ours differ by more than 1e-3.
+
+Before that, on synthetic behaviour-like problems: each cold problem has its own
+pool of 41 sparse vectors on the simplex (5–20 non-zero coordinates of D,
+Dirichlet(1) weights) and t rows ``u_a − u_b`` for random pairs a ≠ b. Compared,
+on the same problems:
 
 * ours, ``jax.vmap(ranksvm.solve)`` in chunks (``jax.lax.map(..., batch_size)``),
   on one XLA host device and sharded over two (``shard_map``; the script re-runs
@@ -11,25 +38,31 @@ simplex (5–20 non-zero coordinates of D, Dirichlet(1) weights) and t rows
   (canonicalised once), with Clarabel (default tolerances; also the accuracy
   reference), OSQP at cvxpy's defaults, and OSQP at eps 1e-6; the baseline is the
   fastest of them whose error is ≤ 1e-4 (matched accuracy). cvxpy is timed on
-  ``--cvxpy-problems`` problems and its throughput extrapolated per problem;
+  ``--cvxpy-problems`` problems and its throughput extrapolated per problem (the
+  script says so);
 * jaxopt's ``BoxCDQP`` (coordinate descent), vmapped in the same chunks on the
   same Gram matrices, at the loosest of its tolerances 1e-3 … 1e-6 that reaches
   1e-4 on the reference problems;
-* the AEUS pair: an archive of t rows with its own solution and ``--pairs``
-  candidate behaviours u; for each, archive + (u ≻ u_best) and archive +
-  (u_best ≻ u), by ``ranksvm.solve_pairs`` (warm start, the archive's Gram matrix
-  reused, work queue), by ``vmap(ranksvm.solve_pair)`` in chunks, and by cold
-  ``vmap(ranksvm.solve)`` on the augmented rows.
+* the AEUS pairs of one synthetic archive at scale: t rows with their own
+  solution and ``--pairs`` candidate behaviours u, by ``ranksvm.solve_pairs``
+  (path and work queue), by ``vmap(ranksvm.solve_pair)`` in chunks, and by cold
+  ``vmap(ranksvm.solve)`` on the augmented rows: our variants against each
+  other (no cvxpy ratio: the headline above is the like-for-like one).
+
+It also prints the step size's bound ``lipschitz_bound / λ_max`` on the cold
+problems (one vector, Gershgorin; three vectors).
 
 Compile time is separated from run time (a warm-up call, ``block_until_ready``);
-run times are the best of ``--repeats``. Batches are rounded up to whole chunks
-on every device by repeating problems (10,000 → 10,048 with two devices), and
-throughput counts every problem solved. The other processes on the machine are
-not controlled: the load average is printed. The last lines are a markdown table
-for the README.
+synthetic run times are the best of ``--repeats``. Batches are rounded up to
+whole chunks on every device by repeating problems (5,000 → 5,056 with two
+devices), and throughput counts every problem solved. The other processes on the
+machine are not controlled: the load average is printed. Markdown tables follow
+each part.
 
-    python benchmarks/throughput_ranksvm.py                    # a few minutes on 2 cores
-    python benchmarks/throughput_ranksvm.py --problems 2000 --pairs 2000 --cvxpy-problems 100
+    python benchmarks/throughput_ranksvm.py                    # everything (about 5 minutes on 2 busy cores)
+    python benchmarks/throughput_ranksvm.py --problems 10000 --pairs 10000   # the earlier sizes
+    python benchmarks/throughput_ranksvm.py --only-recorded    # the headline only
+    python benchmarks/throughput_ranksvm.py --quick            # smaller batches, half the recorded archives
 """
 
 from __future__ import annotations
@@ -48,7 +81,7 @@ TWO_DEVICE_FLAG = "--xla_force_host_platform_device_count=2"
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--problems", type=int, default=10_000, help="problems solved by the batched solvers")
+    p.add_argument("--problems", type=int, default=5_000, help="problems solved by the batched solvers")
     p.add_argument("--t", type=int, default=40, help="constraints per problem")
     p.add_argument("--dim", type=int, default=200, help="behaviour dimension D")
     p.add_argument("--pool", type=int, default=41, help="behaviour vectors per problem's pool")
@@ -59,9 +92,9 @@ def parse_args(argv=None):
     p.add_argument("--repeats", type=int, default=3, help="timed runs (best is reported)")
     p.add_argument("--cvxpy-problems", type=int, default=300,
                    help="problems cvxpy is timed on (its throughput per problem is extrapolated)")
-    p.add_argument("--pairs", type=int, default=10_000, help="AEUS candidates (each: two augmented problems)")
+    p.add_argument("--pairs", type=int, default=5_000, help="AEUS candidates (each: two augmented problems)")
     p.add_argument("--cvxpy-pairs", type=int, default=50, help="pairs checked against cvxpy")
-    p.add_argument("--jaxopt-problems", type=int, default=2000,
+    p.add_argument("--jaxopt-problems", type=int, default=1000,
                    help="problems jaxopt BoxCDQP is timed on (it is ~20x slower)")
     p.add_argument("--skip-jaxopt", action="store_true")
     p.add_argument("--devices", type=int, default=2, help="host devices for the sharded run (0 to skip)")
@@ -69,6 +102,8 @@ def parse_args(argv=None):
                    help="recorded AEUS pair cases (benchmarks/pair_cases.py; recorded here if missing)")
     p.add_argument("--record", action="store_true", help="record the pair cases in this process")
     p.add_argument("--save-cases", default=None, help="with --record: save the cases here")
+    p.add_argument("--all-variants", action="store_true",
+                   help="on the recorded archives, also solve_pairs(warm=\"archive\") (another compile)")
     p.add_argument("--only-recorded", action="store_true",
                    help="only the headline: AEUS pairs on the recorded archives")
     p.add_argument("--quick", action="store_true",
@@ -511,7 +546,7 @@ def osqp_dual_on_cases(cases, C, eps=(1e-5, 1e-7)):
                 order = np.lexsort((rows_, cols_))
                 m = osqp.OSQP()
                 m.setup(P=pattern, q=-np.ones(t1), A=sp.identity(t1, format="csc"), l=np.zeros(t1),
-                        u=np.full(t1, C), eps_abs=e, eps_rel=e, max_iter=200_000, polishing=True,
+                        u=np.full(t1, C), eps_abs=e, eps_rel=e, max_iter=200_000, polishing=False,
                         verbose=False)
                 solvers[t1] = (m, (rows_[order], cols_[order]), iu)
             return solvers[t1]
@@ -551,7 +586,7 @@ def recorded_pairs(args, tol):
     print()
     print("## AEUS pairs on recorded archives (the headline: the same problems for every contender)")
     cases, origin = load_cases(args)
-    variants = ("path", "path, lax.map") if args.quick else ("path", "path, lax.map", "queue")
+    variants = ("path", "path, lax.map") + (("queue",) if args.all_variants else ())
     ours, cases = ours_on_cases(cases, args.C, tol, max(args.repeats, 3), variants)
     n = len(ours["path"]["objective"])
     print(f"# {len(cases)} archives, {n} pair problems ({n // 2} candidates x 2), {origin}")
@@ -626,7 +661,8 @@ def recorded_pairs(args, tol):
     return (f"HEADLINE: AEUS pairs, april-jax active-set path (solve_pairs(warm=\"path\"), one call per "
             f"archive) vs cvxpy + {base}, the same {n} pair problems from {len(cases)} recorded archives "
             f"(mountain car, cancer, Fig. 1), answers within {ours['path']['err'][0]:.1e} of Clarabel: "
-            f"{headline:,.0f}x")
+            f"{headline:,.0f}x (under one lax.map over the archives: "
+            f"{n / ours['path, lax.map']['run_s'] / base_rate:,.0f}x)")
 
 
 # --------------------------------------------------------------------------- #
