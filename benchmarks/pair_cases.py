@@ -24,7 +24,14 @@ Sources:
 run is indexed here with ``jax.tree.map`` (``Archive.best_theta`` and
 ``Ranking.rows`` read one run).
 
-    python benchmarks/pair_cases.py --out /tmp/pair_cases.npz   # record and save
+``benchmarks/data/pair_cases.npz`` holds the default set (``record()``: 3 runs x
+30 queries on each env, snapshots after 5, 10, 20 and 30; Fig. 1 at d = 20 and
+100 after up to 60 comparisons; seed 0), recorded once so that the benchmark
+does not spend minutes re-running APRIL; it is data, not a claim, and re-recording
+it (the envs or the loop changed) is one command:
+
+    python benchmarks/pair_cases.py --out benchmarks/data/pair_cases.npz   # about 7 minutes on 2 cores
+    python benchmarks/pair_cases.py --quick --out /tmp/pair_cases.npz      # a small set
 """
 
 from __future__ import annotations
