@@ -224,8 +224,18 @@ def test_swarm_study_learns_dispersion_and_writes_its_files(tmp_path):
     assert np.all(april.value[:, -1] < 2.0 * random_median), (april.value, random_median)
     for name in ("swarm.png", "swarm_paths.png", "swarm_dispersion.gif"):
         assert (out / name).stat().st_size > 1000
+    # The throughput counts what the self-training rollout steps: 2 runs x 2
+    # chains x lambda = 10 candidates, each a full trajectory of every robot
+    # (counted here as the pooled agent-steps of one rollout, 4 robots).
     t = info["throughput"]
-    assert t["robot_steps_per_s"] == pytest.approx(t["env_steps_per_s"] * 4)
+    env, params = envs.make("swarm", num_robots=4, target="dispersion")
+    policy = MLPPolicy.for_env(env)
+    one = rollout(env, policy, policy.init(jax.random.key(5), (1,)), jax.random.key(6), params)
+    robot_steps = int(np.sum(one.valid))  # agent-steps of one candidate
+    assert robot_steps == 4 * t["steps"] and t["candidates"] == 2 * 2 * 10 and t["robots"] == 4
+    assert t["run_s"] > 0
+    assert t["robot_steps_per_s"] * t["run_s"] == pytest.approx(40 * robot_steps, rel=1e-9)
+    assert t["env_steps_per_s"] * t["run_s"] == pytest.approx(40 * robot_steps / 4, rel=1e-9)
 
 
 def test_shipped_references_match_the_current_swarm():
