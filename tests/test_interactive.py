@@ -150,8 +150,28 @@ def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
     best = int(ranking.best)
     assert rep.utility.shape == (int(ranking.count),)
     assert np.all(rep.utility[best] >= rep.utility - 1e-6)
-    w = np.asarray(ranking.alpha @ ranking.rows())
-    np.testing.assert_allclose(rep.utility, np.asarray(ranking.u)[:int(ranking.count)] @ w)
+    # Against RankSVM solved afresh: the constraints rebuilt by hand from the
+    # log's answers (SPEC §1: "y" puts the new demonstration above the best,
+    # which it replaces), problem (P) solved by cvxpy in float64. The archive's
+    # solve stops at a duality gap g <= tol·F, so ‖w − w*‖ <= sqrt(2·tol·F)
+    # and each utility is off by at most ‖u_i‖ times that.
+    u = np.asarray(ranking.u, np.float64)[:int(ranking.count)]
+    answers = [r["answer"] for r in _records(tmp_path / "log.jsonl")[1:]]
+    rows, champion = [], 0
+    for i, answer in enumerate(answers, start=1):
+        if np.array_equal(u[i], u[champion]):
+            continue  # a duplicate of the best adds no constraint
+        rows.append(u[i] - u[champion] if answer == "y" else u[champion] - u[i])
+        champion = i if answer == "y" else champion
+    assert champion == best and len(rows) == int(ranking.n_constraints)
+    cp = pytest.importorskip("cvxpy")
+    w = cp.Variable(u.shape[1])
+    hinge = cp.sum(cp.pos(1 - np.array(rows) @ w))
+    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(w) + 100.0 * hinge))
+    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    from april_jax.ranksvm import DEFAULT_TOL
+    bound = np.linalg.norm(u, axis=1) * np.sqrt(2 * (DEFAULT_TOL + 1e-5) * problem.value)
+    assert np.all(np.abs(rep.utility - u @ w.value) <= bound), (rep.utility, u @ w.value, bound)
     assert "8 answers" in rep.summary() and "100%" in rep.summary()
 
 
