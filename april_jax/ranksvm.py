@@ -29,10 +29,18 @@ Precision. The dual value converges much faster than the primal value of
 ``w = Dᵀα``: with ``C = 100`` a margin error ``δ`` on a support vector costs up to
 ``C·δ`` in ``F``. On behaviour-like rows (``‖d_i‖ ≤ √2``, differences of vectors on
 the simplex — APRIL's case) float32 reaches relative gaps of ~1e-6. With rows of
-large norm and a small optimum (e.g. ``N(0, 1)`` entries in D = 200, separable,
-``F* ≈ 0.1``) the rounding of ``w`` itself to float32 moves ``F`` by ~1e-4 relative;
-the solver then stops when the gap stops halving (``SolverConfig.patience``) and
-reports ``converged=False``. Pass float64 rows with ``jax_enable_x64`` for those.
+large norm and a small optimum (e.g. ``N(0, 9)`` entries, t ≤ D, separable,
+``F* ≈ 0.01``) one rounding of a free margin costs more than the tolerance, and
+FISTA's gap stops halving (``SolverConfig.patience``); an exact active-set
+finish then solves the free rows' equations (:func:`_finish`, at most
+``finish_rounds`` Cholesky solves), which brings those problems under the
+tolerance (tests/test_ranksvm_scale.py, against cvxpy). Where the margins' own
+rounding, ``eps·Σ_j |Q_ij α_j|``, exceeds the tolerance (rows of large norm with
+more rows than dimensions, not separable) float32 cannot certify the optimum
+and the solver reports ``converged=False``; pass float64 rows with
+``jax_enable_x64`` for those. ``w = Dᵀα`` is formed in the rows' precision, so
+``F`` re-evaluated at ``w`` in D-space can differ from ``objective`` by that
+rounding.
 
 Masked rows (``mask[i] = False``) are not constraints: they are zeroed before
 anything else (so they may hold any values, NaN included) and their ``α_i`` is
@@ -65,6 +73,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from april_jax._checks import float_dtype
 
 __all__ = [
     "DEFAULT_TOL",
@@ -126,6 +136,8 @@ class SolverConfig:
       path_free: the path's free-set slots (at most ``min(t, D)`` are used:
         independent free rows cannot outnumber the dimension); the path stops
         when a row would need one more.
+      finish_rounds: rounds of the exact active-set finish (:func:`_finish`)
+        tried on a problem that FISTA leaves unconverged; 0 turns it off.
     """
 
     max_iter: int = 20_000
@@ -137,12 +149,15 @@ class SolverConfig:
     path_steps: int = 64
     path_tolerance: float = 1e-5
     path_free: int = 32
+    finish_rounds: int = 4
 
     def __post_init__(self):
-        for name in ("max_iter", "check_every", "lipschitz_steps", "patience", "path_steps", "path_free"):
+        for name in ("max_iter", "check_every", "lipschitz_steps", "patience", "path_steps", "path_free",
+                     "finish_rounds"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"SolverConfig.{name} must be an int >= 1, got {value!r}")
+            low = 0 if name == "finish_rounds" else 1
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"SolverConfig.{name} must be an int >= {low}, got {value!r}")
         if self.restart not in RESTARTS:
             raise ValueError(f"SolverConfig.restart must be one of {RESTARTS}, got {self.restart!r}")
         tol = self.path_tolerance
@@ -242,11 +257,6 @@ def _check_vector(name: str, x, n: int) -> None:
         raise ValueError(f"{name} must be None or have shape ({n},), got {np.shape(x)}")
 
 
-def _float_dtype(x):
-    """float32 unless the input is already a wider float (float64 under x64)."""
-    return jnp.promote_types(jnp.result_type(x), jnp.float32)
-
-
 # --------------------------------------------------------------------------- #
 # Building blocks.
 # --------------------------------------------------------------------------- #
@@ -263,7 +273,7 @@ def gram(diffs: Array, mask: Array) -> Array:
       ``(t, t)`` with zero rows and columns for masked rows.
     """
     diffs = jnp.asarray(diffs)
-    rows = jnp.where(mask[:, None], diffs, 0).astype(_float_dtype(diffs))
+    rows = jnp.where(mask[:, None], diffs, 0).astype(float_dtype(diffs))
     return rows @ rows.T
 
 
@@ -448,13 +458,114 @@ def _outcome(p: _Problem, s: _State):
     return alpha, q_alpha, s.k, s.best_done
 
 
+#: A free row joins the finish's system when its Schur complement against the
+#: rows taken before it is above this fraction of its (unit) scaled diagonal;
+#: the others lie in those rows' span and keep their multiplier.
+_FINISH_PIVOT = 1e-5
+
+#: Refinement steps per finish round.
+_FINISH_REFINE = 2
+
+
+def _greedy_cholesky(q, candidate, threshold):
+    """``(L, kept)``: the Cholesky factor of ``q`` over a linearly independent
+    subset ``kept`` of the ``candidate`` rows, taken greedily in order (a row is
+    kept when its Schur complement against the kept rows before it exceeds
+    ``threshold·q_jj``). ``L`` is lower triangular with unit diagonal on the rows
+    not kept and zeros off it, so ``L Lᵀ = Q_KK ⊕ I``."""
+    t = q.shape[0]
+    rows = jnp.arange(t)
+
+    def column(j, c):
+        low, kept = c
+        v = q[:, j] - low @ low[j]
+        d = v[j]
+        ok = candidate[j] & (d > threshold * q[j, j])
+        col = jnp.where(ok & (rows >= j), v / jnp.sqrt(jnp.where(ok, d, 1.0)), 0.0)
+        return low.at[:, j].set(col), kept.at[j].set(ok)
+
+    low, kept = jax.lax.fori_loop(0, t, column, (jnp.zeros_like(q), jnp.zeros(t, bool)))
+    low = jnp.where(kept[:, None] & kept[None, :], low, 0.0) + jnp.diag((~kept).astype(q.dtype))
+    return low, kept
+
+
+def _finish_round(p: _Problem, b, qb):
+    """One primal-dual active-set step (Hintermüller–Ito–Kunisch) on the scaled problem.
+
+    The sets are read off ``z = β − ∇f(β) = β − (Q̃β − s)``: ``z ≤ 0`` at 0,
+    ``z ≥ upper`` at the upper bound, free otherwise (rows with a zero Gram
+    diagonal, which no ``w`` can move, go to the upper bound). The free rows
+    that are linearly independent (:func:`_greedy_cholesky`; with more free
+    rows than dimensions the dual's solution is not unique) then solve
+    ``Q̃_KK β_K = s_K ⊙ target − Q̃_K,rest β_rest`` exactly (a Cholesky solve
+    and refinement steps); the dependent free rows keep their multiplier. The
+    target margin is 1 plus two roundings of the sum that computes it (as
+    :func:`_margin_target`): a free margin rounded just below 1 would cost
+    ``(C − α_i)(1 − m_i)`` in the gap, enough in float32 to fail the test at
+    the optimum; just above 1 it costs only ``α_i(m_i − 1)``.
+    """
+    dtype = b.dtype
+    usable = p.real & (jnp.diagonal(p.q) > 0)
+    z = b - (qb - p.scale)
+    free = usable & (z > 0) & (z < p.upper)
+    low, kept = _greedy_cholesky(p.q, free, _FINISH_PIVOT)
+    fixed = jnp.where(free, b, jnp.where(p.real & ((z >= p.upper) | ~usable), p.upper, 0.0))
+    fixed = jnp.where(kept, 0.0, fixed)
+    target = p.scale + 2 * jnp.finfo(dtype).eps * (jnp.abs(p.q) @ jnp.abs(b))
+    q_kk = jnp.where(kept[:, None] & kept[None, :], p.q, 0.0)
+    rhs = jnp.where(kept, target - p.q @ fixed, 0.0)
+
+    def solve(r):
+        y = jax.scipy.linalg.solve_triangular(low, r, lower=True)
+        return jax.scipy.linalg.solve_triangular(low.T, y, lower=False)
+
+    x = solve(rhs)
+    for _ in range(_FINISH_REFINE):
+        x = x + solve(rhs - jnp.where(kept, q_kk @ x, x))
+    new_b = jnp.clip(jnp.where(kept, x, fixed), 0.0, p.upper)
+    ok = jnp.all(jnp.isfinite(new_b))
+    new_b = jnp.where(ok, new_b, b)
+    return new_b, p.q @ new_b
+
+
+def _finish(p: _Problem, b, qb, done, rounds: int):
+    """An exact active-set finish for a problem FISTA left unconverged.
+
+    In float32, FISTA's margins are accurate to about one rounding, and with
+    rows of large norm and a small optimum a rounding of a free margin costs
+    more than the gap tolerance (``C·δ`` per row against ``tol·F``): the gap
+    stops halving and FISTA gives up. Starting from its best iterate, up to
+    ``rounds`` active-set steps (:func:`_finish_round`) solve the free rows'
+    equations exactly; the best point by relative gap is kept, so the finish
+    never makes a solve worse, and ``converged`` is still the gap test
+    ``gap ≤ tol·F + atol`` at the returned point. Returns ``(β, Q̃β, converged)``.
+    """
+    ratio0, _ = _measure(p, b, qb)
+
+    def body(c):
+        i, b_c, qb_c, best_b, best_qb, best_ratio, best_done = c
+        b_c, qb_c = _finish_round(p, b_c, qb_c)
+        ratio, ok = _measure(p, b_c, qb_c)
+        better = ratio < best_ratio
+        return (i + 1, b_c, qb_c, jnp.where(better, b_c, best_b), jnp.where(better, qb_c, best_qb),
+                jnp.where(better, ratio, best_ratio), jnp.where(better, ok, best_done))
+
+    init = (jnp.zeros((), jnp.int32), b, qb, b, qb, ratio0, done)
+    *_, b, qb, _, done = jax.lax.while_loop(lambda c: (c[0] < rounds) & ~c[6], body, init)
+    return b, qb, done
+
+
 def _iterate(p: _Problem, alpha0, config: SolverConfig):
-    """FISTA until the gap test passes, ``max_iter``, or no progress for ``patience``."""
+    """FISTA until the gap test passes, ``max_iter``, or no progress for
+    ``patience``; then, if it did not pass, the exact finish (:func:`_finish`)."""
     state = jax.lax.while_loop(
         lambda s: _running(s, config),
         lambda s: _block(p, s, config.check_every, config.restart),
         _start(p, alpha0),
     )
+    if config.finish_rounds:
+        b, qb, done = _finish(p, state.best_b, state.best_qb, state.best_done, config.finish_rounds)
+        state = state._replace(best_b=b, best_qb=qb, best_done=done)
     return _outcome(p, state)
 
 
@@ -530,7 +641,36 @@ def _queue(load, n: int, config: SolverConfig, slots: int, refill: int, count=No
 
     init = (problems, states, slot, jnp.minimum(jnp.int32(width), count), out)
     *_, out = jax.lax.while_loop(lambda c: jnp.any(c[2] < n), body, init)
+    if config.finish_rounds:
+        out = _finish_queue(load, out, count, width, config.finish_rounds)
     return out
+
+
+def _finish_queue(load, out, count, width: int, rounds: int):
+    """:func:`_finish` on the queue's unconverged problems, ``width`` at a time
+    (a loop that runs zero times when every problem converged)."""
+    alpha, q_alpha, k, done = out
+    n = alpha.shape[0]
+    todo = ~done & (jnp.arange(n) < count)
+    order = jnp.argsort(~todo, stable=True).astype(jnp.int32)  # the unconverged first
+    n_todo = jnp.sum(todo, dtype=jnp.int32)
+    finish = jax.vmap(lambda p, b, qb: _finish(p, b, qb, jnp.zeros((), bool), rounds))
+
+    def body(c):
+        start, alpha, q_alpha, done = c
+        pos = start + jnp.arange(width, dtype=jnp.int32)
+        idx = order[jnp.minimum(pos, n - 1)]
+        p, _ = load(idx)
+        b = jnp.where(p.real, alpha[idx] / p.scale, 0.0)
+        b, qb, ok = finish(p, b, jax.vmap(jnp.matmul)(p.q, b))
+        new_alpha, new_qa = jax.vmap(_unscale)(p, b, qb)
+        target = jnp.where(pos < n_todo, idx, n)  # out of range: dropped
+        return (start + width, alpha.at[target].set(new_alpha, mode="drop"),
+                q_alpha.at[target].set(new_qa, mode="drop"), done.at[target].set(ok, mode="drop"))
+
+    _, alpha, q_alpha, done = jax.lax.while_loop(
+        lambda c: c[0] < n_todo, body, (jnp.zeros((), jnp.int32), alpha, q_alpha, done))
+    return alpha, q_alpha, k, done
 
 
 def _record(w, alpha, q_alpha, C, real, k, converged) -> Solution:
@@ -593,7 +733,7 @@ def solve_gram(
 @functools.partial(jax.jit, static_argnums=6)
 def _solve_gram(gram, mask, C, alpha0, tol, atol, config):
     gram = jnp.asarray(gram)
-    dtype = _float_dtype(gram)
+    dtype = float_dtype(gram)
     q = jnp.where(mask[:, None] & mask[None, :], gram, 0).astype(dtype)
     C, tol, atol = _leaves(dtype, C, tol, atol)
     start = jnp.zeros(q.shape[0], dtype) if alpha0 is None else jnp.asarray(alpha0, dtype)
@@ -638,7 +778,7 @@ def solve(
 @functools.partial(jax.jit, static_argnums=6)
 def _solve(diffs, mask, C, alpha0, tol, atol, config):
     diffs = jnp.asarray(diffs)
-    rows = jnp.where(mask[:, None], diffs, 0).astype(_float_dtype(diffs))
+    rows = jnp.where(mask[:, None], diffs, 0).astype(float_dtype(diffs))
     sol = _solve_gram(rows @ rows.T, mask, C, alpha0, tol, atol, config)
     return sol._replace(w=sol.alpha @ rows)
 
@@ -988,7 +1128,7 @@ def _check_warm(warm) -> None:
 def _solve_pair(archive_diffs, archive_mask, alpha_archive, new_diff, C, archive_gram, tol, atol, config, warm):
     archive_diffs = jnp.asarray(archive_diffs)
     new_diff = jnp.asarray(new_diff)
-    dtype = jnp.promote_types(_float_dtype(archive_diffs), _float_dtype(new_diff))
+    dtype = jnp.promote_types(float_dtype(archive_diffs), float_dtype(new_diff))
     a = _archive(archive_diffs, archive_mask, alpha_archive, archive_gram, dtype, config)
     C, tol, atol = _leaves(dtype, C, tol, atol)
     d = new_diff.astype(dtype)
@@ -1134,7 +1274,7 @@ def _solve_pairs(archive_diffs, archive_mask, alpha_archive, new_diffs, C, archi
                  config, slots, refill, count, warm):
     archive_diffs = jnp.asarray(archive_diffs)
     new_diffs = jnp.asarray(new_diffs)
-    dtype = jnp.promote_types(_float_dtype(archive_diffs), _float_dtype(new_diffs))
+    dtype = jnp.promote_types(float_dtype(archive_diffs), float_dtype(new_diffs))
     a = _archive(archive_diffs, archive_mask, alpha_archive, archive_gram, dtype, config)
     C, tol, atol = _leaves(dtype, C, tol, atol)
     d = new_diffs.astype(dtype)
