@@ -23,7 +23,12 @@ from april_jax import cmaes
 from april_jax.evaluate import evaluate
 from april_jax.policy import MLPPolicy
 
-cma = pytest.importorskip("cma")
+
+def _cma():
+    """pycma, or a skip of the test that asked: only the comparisons with pycma
+    need it, not the invariances, the loop method and the argument checks."""
+    return pytest.importorskip("cma")
+
 
 D = 10  # the dimension of the pycma comparisons
 SEEDS = 7
@@ -36,6 +41,7 @@ _tell = jax.jit(cmaes.tell, static_argnums=3)
 
 def _pycma(n, popsize=None, sigma0=1.0, **opts):
     # Plain CSA (pycma would pick TPA for some n) and no active update, as ours.
+    cma = _cma()
     options = {"verbose": -9, "seed": 1, "CMA_active": False,
                "AdaptSigma": cma.sigma_adaptation.CMAAdaptSigmaCSA}
     if popsize is not None:
@@ -111,8 +117,8 @@ def _rosenbrock(x):
     return jnp.sum(100 * (x[..., 1:] - x[..., :-1] ** 2) ** 2 + (1 - x[..., :-1]) ** 2, axis=-1)
 
 
-FUNCTIONS = {"sphere": (0, cma.ff.sphere), "ellipsoid": (1, cma.ff.elli),
-             "rosenbrock": (2, cma.ff.rosen)}
+FUNCTIONS = {"sphere": (0, "sphere"), "ellipsoid": (1, "elli"),  # and pycma's cma.ff.<name>
+             "rosenbrock": (2, "rosen")}
 X0 = {"sphere": 0.5, "ellipsoid": 0.5, "rosenbrock": 0.0}
 SIGMA0 = 0.5
 
@@ -153,7 +159,9 @@ def _generations_to_target(best):
     return np.where(hit.any(axis=1), np.argmax(hit, axis=1) + 1, np.inf)
 
 
-def _pycma_generations(fn, x0):
+def _pycma_generations(fn_name, x0):
+    cma = _cma()
+    fn = getattr(cma.ff, fn_name)
     gens = []
     for seed in range(1, SEEDS + 1):
         es = cma.CMAEvolutionStrategy(np.full(D, x0), SIGMA0, {

@@ -11,7 +11,12 @@ import pytest
 
 from april_jax import ranksvm
 
-cp = pytest.importorskip("cvxpy")
+
+def _cvxpy():
+    """cvxpy, or a skip of the test that asked: only the comparisons with the
+    independent solver need it, not the closed forms, invariances and checks."""
+    return pytest.importorskip("cvxpy")
+
 
 C = 100.0
 REL_ERR = 1e-4  # the accuracy the solver promises at its default tolerance
@@ -47,6 +52,7 @@ def gaussian_rows(rng, t, dim):
 
 def reference(diffs, c=C):
     """F* and w* of problem (P) by cvxpy + Clarabel in float64 (the primal form)."""
+    cp = _cvxpy()
     diffs = np.asarray(diffs, np.float64)
     w = cp.Variable(diffs.shape[1])
     hinge = cp.sum(cp.pos(1 - diffs @ w)) if diffs.shape[0] else 0
@@ -57,6 +63,7 @@ def reference(diffs, c=C):
 
 def reference_dual(diffs, c=C):
     """α* of the dual box QP by cvxpy + Clarabel in float64."""
+    cp = _cvxpy()
     diffs = np.asarray(diffs, np.float64)
     q = diffs @ diffs.T
     a = cp.Variable(diffs.shape[0])
