@@ -13,14 +13,13 @@ import jax.numpy as jnp
 
 from april_jax import ranksvm
 
-cp = pytest.importorskip("cvxpy")
-
 C = 100.0
 TOL = ranksvm.DEFAULT_TOL
 
 
 def _cvxpy(rows):
-    """F* of (P) and its w, in float64 (Clarabel)."""
+    """F* of (P) and its w, in float64 (Clarabel); skips the test without cvxpy."""
+    cp = pytest.importorskip("cvxpy")
     w = cp.Variable(rows.shape[1])
     prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(w) + C * cp.sum(cp.pos(1 - rows @ w))))
     prob.solve(solver=cp.CLARABEL)
