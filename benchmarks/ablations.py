@@ -21,7 +21,7 @@ Each variant changes one default of APRIL (or is a one-bit baseline):
                  the parents with the offspring, all on common trajectory keys
     cmaes-selftrain  CMA-ES instead of the (1+λ)-ES as the self-training optimiser
                  (default λ, σ0 = 0.5, budget // λ generations ranked by AEUS)
-    sigmaS       self-training σ0 = S (S in 0.25, 0.5, 1, 1.6, 2, 3; the σ0 study)
+    sigmaS       self-training σ0 = S (S in 0.25, 0.5, 1, 1.6, 2, 3, 4, 5.4, 8; the σ0 study)
     onebit       the (1+1)-ES that spends one expert bit per trajectory
     cmaes        CMA-ES ranked by the expert (the paper's baseline)
 
@@ -62,7 +62,7 @@ VARIANTS = {
                APRILConfig(es=ESConfig(reevaluate=True), common_random_numbers=True)),
     "cmaes-selftrain": ("CMA-ES self-training", APRILConfig(optimizer="cmaes")),
     **{f"sigma{v:g}": (f"σ0 = {v:g}", APRILConfig(es=ESConfig(sigma0=v)))
-       for v in (0.25, 0.5, 1.0, 1.6, 2.0, 3.0)},
+       for v in (0.25, 0.5, 1.0, 1.6, 2.0, 3.0, 4.0, 5.4, 8.0)},
     "onebit": ("(1+1)-ES one-bit", None),
     "cmaes": ("CMA-ES", None),
 }

@@ -62,6 +62,9 @@ def load(path: str) -> list[report.Curve]:
     """The curves of a results folder (its ``results.csv``) or of a CSV file."""
     if os.path.isdir(path):
         path = os.path.join(path, "results.csv")
+    if not os.path.isfile(path):
+        raise SystemExit(f"claims: no results at {path} (give a study's results folder or "
+                         f"its results.csv)")
     return report.read_csv(path)
 
 
