@@ -179,12 +179,13 @@ class APRILConfig:
         ``min(64, horizon)``.
       eval_rollouts: rollouts of the recorded true performance; None = 100 on
         a stochastic env, 1 otherwise (SPEC §5).
-      solver: the RankSVM solver's static settings. The loop's default gives
-        up on a problem whose duality gap has not halved in 500 steps
-        (``patience``; the solver's own default is 4000): on cancer archives
-        a few problems per generation sit at float32's floor, just above the
-        tolerance, and waiting longer changes no value
-        (benchmarks/throughput_loop.py prints both).
+      solver: the RankSVM solver's static settings. The loop's default stops
+        FISTA on a problem whose duality gap has not halved in 500 steps
+        (``patience``; the solver's own default is 4000) and hands it to the
+        solver's exact active-set finish (``finish_rounds``), which certifies
+        most of them: on cancer (σ = 0.1, 3 runs × 40 queries) the unconverged
+        AEUS solves went from 253 to 96 with the same results. The rest are
+        counted in the health table (``unconverged``).
       aeus_chunk, aeus_method: how AEUS batches its problems (see
         :func:`april_jax.criteria.aeus`); the work queue (default) keeps one
         slow problem from holding up a whole chunk.
