@@ -54,8 +54,8 @@ def test_es_solves_a_sphere_and_counts_its_budget():
 def test_es_ties_accepted_vs_strict_on_a_flat_function():
     flat = lambda th, key: jnp.zeros(th.shape[0])  # noqa: E731
     key = jax.random.key(1)
-    ties = one_plus_lambda(flat, jnp.zeros(3), key, ESConfig(budget=42))
-    strict = one_plus_lambda(flat, jnp.zeros(3), key, ESConfig(budget=42, accept_ties=False))
+    ties = one_plus_lambda(flat, jnp.zeros(3), key, ESConfig(budget=42, sigma0=0.5))
+    strict = one_plus_lambda(flat, jnp.zeros(3), key, ESConfig(budget=42, sigma0=0.5, accept_ties=False))
     g = ESConfig(budget=42).generations
     # Ties: every offspring succeeds, the parent moves, sigma grows by 1/c per generation.
     np.testing.assert_array_equal(ties.accepted, [g, g])
