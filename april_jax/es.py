@@ -2,7 +2,7 @@
 
 SPEC §4 [default]. The paper does not name its optimiser; ours is a
 (1+λ)-ES, λ = 10, started from the best demonstration's θ with σ0 scaled by
-the policy's dimension (0.5 on mountain car, 1.64 on cancer: :func:`scaled_sigma0`), plus
+the policy's dimension (0.5 on mountain car, 5.36 on cancer: :func:`scaled_sigma0`), plus
 ``restarts`` extra chains started from θ ~ N(0, I), all inside one budget of
 fitness evaluations. Every chain is an independent (1+λ)-ES; all chains'
 offspring of a generation are evaluated in *one* call of the fitness function,
@@ -33,7 +33,6 @@ Everything is a pure function of its inputs and a key: jit- and vmap-able
 from __future__ import annotations
 
 import dataclasses
-import math
 import numbers
 from typing import Callable, NamedTuple
 
@@ -51,18 +50,20 @@ parameters, where it was tuned (SPEC §4)."""
 def scaled_sigma0(num_params: int) -> float:
     """The default initial step size for a policy of ``num_params`` parameters.
 
-    ``σ0(n) = 0.5 · sqrt(n / 37)``: 0.5 on mountain car (37 parameters), 1.64 on
-    cancer (397), 0.71 on the 8-robot swarm (74). An empirical rule, not a
-    derivation: σ0 = 0.5 was tuned on mountain car, and on cancer a larger σ0
-    was measured to learn faster (SPEC §4); with a budget of 200 evaluations
-    the 1/5th rule has only about nine generations to adapt σ (0.85⁹ ≈ 0.23),
-    so σ0 sets the scale of the whole search. The square root is the
-    simplest monotone rule through both tuned points; the study behind it is
-    ``benchmarks/ablations.py --variants sigma0.5 sigma1 sigma1.6 sigma2 sigma3``
-    (docs/results-fig2-fig3.md).
+    ``σ0(n) = 0.5 · n / 37``: 0.5 on mountain car (37 parameters), where it was
+    tuned (SPEC §4), 5.36 on cancer (397), 1.0 on the 8-robot swarm (74). An
+    empirical rule, not a derivation. On cancer (σ = 0, 21 runs × 40 queries,
+    ``benchmarks/ablations.py --variants sigma…``) the mean final M + W at 20
+    / 40 queries fell from 1.55 / 1.43 at σ0 = 0.5 through 0.97 / 0.29 at 1.6
+    and 0.42 / 0.06 at 3 to 0.32 / 0.00 at 5.4 (0.36 / 0.00 at 8): the
+    larger net wants steps about ten times larger, in proportion to its size,
+    and is flat from 3 to 8; on mountain car σ0 = 1.0 was slower early. With
+    a budget of 200 evaluations the 1/5th rule has only about nine
+    generations to adapt σ (0.85⁹ ≈ 0.23), so σ0 sets the scale of the whole
+    search. The study: docs/cancer.md.
     """
     sigma, n0 = SIGMA0_REFERENCE
-    return float(sigma * math.sqrt(num_params / n0))
+    return float(sigma * num_params / n0)
 
 
 @dataclasses.dataclass(frozen=True)

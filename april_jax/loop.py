@@ -168,7 +168,7 @@ class APRILConfig:
 
     Attributes:
       es: the self-training (1+λ)-ES (budget 200, λ = 10, 1 restart; σ0 by the
-        policy's dimension, 0.5 on mountain car and 1.64 on cancer).
+        policy's dimension, 0.5 on mountain car and 5.36 on cancer).
       criterion: ``"aeus"`` (the paper) or ``"utility"`` (greedy J_t, ablation).
       C: RankSVM soft-margin weight (100).
       eps: ε of the sensorimotor clusters (0.5).

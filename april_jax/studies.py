@@ -57,13 +57,14 @@ def success_threshold(env: Any) -> tuple[str, float]:
 
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
                 sigma0: float | None = None, irl_config: Any = None, expert: Any = None,
-                capacity: int | None = None) -> Any:
+                capacity: int | None = None, irl_budget: int | None = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
     ``budget`` the self-training (APRIL) and policy-search (IRL) budget,
     ``expert`` APRIL's jittable expert (default the env's emulated one),
-    ``capacity`` the cluster buffer K_max of APRIL and IRL (default 128, SPEC §2).
+    ``capacity`` the cluster buffer K_max of APRIL and IRL (default 128, SPEC §2),
+    ``irl_budget`` IRL's policy-search budget per iteration (default ``budget``).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
@@ -81,7 +82,8 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
         strong = dict(terminal_feature=True, select="closest") if name == "irl-goal" else {}
         if capacity is not None:
             strong["capacity"] = capacity
-        cfg = irl_config if irl_config is not None else IRLConfig(es=es, **strong)
+        irl_es = es if irl_budget is None else ESConfig(budget=irl_budget, sigma0=sigma0)
+        cfg = irl_config if irl_config is not None else IRLConfig(es=irl_es, **strong)
         return IRLMethod(env=env, policy=policy, config=cfg)
     if name == "cmaes":
         from april_jax.cmaes import CMAESMethod
@@ -189,11 +191,13 @@ def _finish(out: str | None, name: str, curves: list[report.Curve], panels,
 def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: int = 40,
          seed: int = 0, out: str | None = "results/fig2", methods: Sequence[str] = (
              "april", "irl", "irl-goal", "cmaes"), resume: bool = False, progress: bool | None = None,
-         budget: int = 200, preference: str = "final_sum") -> list[report.Curve]:
+         budget: int = 200, preference: str = "final_sum",
+         irl_budget: int | None = None) -> list[report.Curve]:
     """Fig. 2: cancer treatment at each noise level, every method.
 
     ``preference`` is the emulated expert (``envs.make("cancer",
-    preference=...)``): ``"final_sum"``, the paper's, or ``"survival"``.
+    preference=...)``): ``"final_sum"``, the paper's, or ``"survival"``;
+    ``irl_budget`` IRL's policy-search budget per iteration (default ``budget``).
     """
     import envs
 
@@ -205,7 +209,7 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
         for m in methods:
             c, sec = run_method(m, env, params, f"{s:g}", runs=runs, points=iterations,
                                 seed=seed, out=out, resume=resume, progress=progress,
-                                budget=budget)
+                                budget=budget, irl_budget=irl_budget)
             print(f"  cancer σ={s:g} {c.method}: {runs} runs x {iterations} in {sec:.1f} s")
             row.append(c)
         curves += row

@@ -1,7 +1,5 @@
 """The self-training step size σ0 follows the policy's dimension (SPEC §4)."""
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,10 +10,10 @@ from april_jax.policy import MLPPolicy
 import envs
 
 
-def test_rule_is_half_at_mountain_car_and_grows_as_the_square_root():
+def test_rule_is_half_at_mountain_car_and_grows_in_proportion():
     assert scaled_sigma0(37) == pytest.approx(0.5, rel=1e-12)
-    assert scaled_sigma0(397) == pytest.approx(0.5 * math.sqrt(397 / 37), rel=1e-12)
-    assert scaled_sigma0(4 * 37) == pytest.approx(1.0, rel=1e-12)
+    assert scaled_sigma0(397) == pytest.approx(0.5 * 397 / 37, rel=1e-12)
+    assert scaled_sigma0(2 * 37) == pytest.approx(1.0, rel=1e-12)
     n_mc = MLPPolicy.for_env(envs.make("mountain_car")[0]).num_params
     n_cancer = MLPPolicy.for_env(envs.make("cancer")[0]).num_params
     assert (n_mc, n_cancer) == (37, 397)  # the paper's networks (SPEC §5)
