@@ -246,7 +246,7 @@ def one_plus_lambda_batch(fitness, theta0: jax.Array, keys: jax.Array,
             better = f >= parent_f[:, None]
         else:
             better = f > parent_f[:, None]
-        rate = jnp.mean(better.astype(jnp.float32), axis=1)
+        wins = jnp.sum(better.astype(jnp.int32), axis=1)  # compare 5·s with λ exactly
         i = jnp.argmax(f, axis=1)
         best_f = jnp.take_along_axis(f, i[:, None], axis=1)[:, 0]
         take = jnp.any(better, axis=1)
@@ -254,7 +254,7 @@ def one_plus_lambda_batch(fitness, theta0: jax.Array, keys: jax.Array,
         parents = jnp.where(take[:, None], best, parents)
         parent_f = jnp.where(take, best_f, parent_f)
         c = config.factor
-        sigma = jnp.where(rate > 0.2, sigma / c, jnp.where(rate < 0.2, sigma * c, sigma))
+        sigma = jnp.where(5 * wins > lam, sigma / c, jnp.where(5 * wins < lam, sigma * c, sigma))
         return parents, parent_f, jnp.maximum(sigma, config.sigma_min), take.astype(jnp.int32)
 
     def generation(carry, ks):

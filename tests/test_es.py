@@ -127,17 +127,13 @@ CASES = {
                                                             factor=0.8, init_std=0.5)),
 }
 
-#: es.py computes the success rate as a float32 mean and compares it with 0.2:
-#: for λ = 15, 25, 30, 50 … a rate of exactly 1/5 rounds to 0.20000002 or
-#: 0.19999999, so σ grows or shrinks where the 1/5th rule keeps it (λ = 5, 10,
-#: 20 round to 0.2 exactly). The λ = 15 case meets s = 3 in its third generation.
-RATE_BUG = ("es.py: a success rate of exactly 1/5 is a float32 mean != 0.2 for lambda = 15, 25 "
-            "(sigma moves where the 1/5th rule keeps it)")
+#: A rate of exactly 1/5 must keep σ for every λ: a float32 mean compared
+#: with 0.2 got λ = 15, 25 wrong (3/15 is 0.20000002); es.py compares 5·s
+#: with λ in integers. The λ = 15 case meets s = 3 in its third generation.
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason=RATE_BUG)) if "lambda 15" in n else n
-    for n in CASES])
+    n for n in CASES])
 def test_es_equals_the_plain_python_reference_generation_by_generation(name):
     fitness, changes = CASES[name]
     cfg = ESConfig(**{"sigma0": 0.5, **changes})
@@ -186,8 +182,7 @@ def test_the_reference_runs_cover_every_branch_of_the_rule():
 
 
 @pytest.mark.parametrize("lam", [
-    5, 10, 20, pytest.param(15, marks=pytest.mark.xfail(strict=True, reason=RATE_BUG)),
-    pytest.param(25, marks=pytest.mark.xfail(strict=True, reason=RATE_BUG))])
+    5, 10, 15, 20, 25])
 def test_a_success_rate_of_exactly_one_fifth_keeps_sigma(lam):
     """Exactly λ/5 offspring of every generation succeed (they tie the parent),
     so the 1/5th rule leaves σ at σ0, generation after generation."""
