@@ -64,7 +64,9 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     ``budget`` the self-training (APRIL) and policy-search (IRL) budget,
     ``expert`` APRIL's jittable expert (default the env's emulated one),
     ``capacity`` the cluster buffer K_max of APRIL and IRL (default 128, SPEC §2),
-    ``irl_budget`` IRL's policy-search budget per iteration (default ``budget``).
+    ``irl_budget`` the policy-search budget per iteration of ``irl-goal``, the
+    strongest honest IRL (default ``budget``; ``irl``, SPEC §6's reading,
+    always uses ``budget``).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
@@ -82,7 +84,8 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
         strong = dict(terminal_feature=True, select="closest") if name == "irl-goal" else {}
         if capacity is not None:
             strong["capacity"] = capacity
-        irl_es = es if irl_budget is None else ESConfig(budget=irl_budget, sigma0=sigma0)
+        irl_es = es if irl_budget is None or name == "irl" else ESConfig(budget=irl_budget,
+                                                                          sigma0=sigma0)
         cfg = irl_config if irl_config is not None else IRLConfig(es=irl_es, **strong)
         return IRLMethod(env=env, policy=policy, config=cfg)
     if name == "cmaes":
@@ -197,7 +200,8 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
 
     ``preference`` is the emulated expert (``envs.make("cancer",
     preference=...)``): ``"final_sum"``, the paper's, or ``"survival"``;
-    ``irl_budget`` IRL's policy-search budget per iteration (default ``budget``).
+    ``irl_budget`` the policy-search budget per iteration of ``irl-goal``
+    (default ``budget``).
     """
     import envs
 

@@ -30,7 +30,8 @@ def main(argv=None):
     ap.add_argument("--preference", default="final_sum", choices=["final_sum", "survival"],
                     help="the emulated expert: final_sum (the paper's) or survival")
     ap.add_argument("--irl-budget", type=int, default=None,
-                    help="IRL's policy-search budget per iteration (default: --budget)")
+                    help="irl-goal's policy-search budget per iteration (default: --budget; "
+                         "irl, SPEC §6's reading, keeps --budget)")
     studies.add_study_arguments(ap, "results/fig2")
     args = ap.parse_args(argv)
     studies.check_study_arguments(ap, args)
