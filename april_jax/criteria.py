@@ -75,8 +75,8 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
       warm: the pair problems' warm start (static, :data:`ranksvm.WARM_STARTS`):
         ``"archive"`` (FISTA from the archive's solution) or ``"path"`` (the
         active-set path from it, then FISTA only where the path's point fails
-        the gap test; 8,345 against 2,201 candidates/s in
-        benchmarks/throughput_aeus.py). Same values up to the tolerance.
+        the gap test; benchmarks/throughput_aeus.py times both). Same
+        values up to the tolerance.
     Returns:
       :class:`AEUSValue`; ``value`` has the candidates' leading shape.
 
