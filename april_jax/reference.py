@@ -86,27 +86,39 @@ class ReferenceSearch:
       budget: fitness evaluations per round (all chains together).
       popsize: λ of every chain.
       chains: chains per round, all started from θ ~ N(0, I).
-      rounds: independent rounds (fresh keys); the best θ over them is kept.
+      rounds: independent rounds (fresh keys); the best θ over them is kept;
+        ``None``: 3 for a deterministic env, 6 for a stochastic one (at
+        σ = 0.1 three rounds of the cancer search all ended in a policy that
+        never cures, mean final M + W 2.72, where the sixth found a better one).
       sigma0: initial step size; sigma_min: its floor (restarts exploration
         instead of letting σ collapse, SPEC §4).
       init_std: every chain starts from θ ~ N(0, init_std² I).
       eval_rollouts: rollouts per fitness evaluation (a fixed set, common to
         all candidates); ``None``: 1 for a deterministic env, 256 otherwise.
       seed: the search's PRNG seed.
+      from_noiseless: for params with a ``noise_std`` > 0, start chain 0 of
+        every round from the reference of the same params at ``noise_std``
+        = 0 (found or read first) instead of θ ~ N(0, I): a continuation in
+        the noise level. ``None`` (default) = yes; ``False``: random starts.
+        Measured on cancer at σ = 0.1: six rounds from random starts all ended
+        in a policy that never cures (mean final M + W 2.74, success 0).
     """
 
     budget: int = 10000
     popsize: int = 10
     chains: int = 4
-    rounds: int = 3
+    rounds: int | None = None
     sigma0: float = 2.0
     sigma_min: float = 0.1
     init_std: float = 1.0
     eval_rollouts: int | None = None
     seed: int = 0
+    from_noiseless: bool | None = None
 
     def __post_init__(self):
         for name in ("budget", "popsize", "chains", "rounds"):
+            if name == "rounds" and self.rounds is None:
+                continue
             check_int(name, getattr(self, name), 1, "ReferenceSearch")
         if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
             raise ValueError(f"ReferenceSearch: seed must be an integer >= 0, got {self.seed!r}")
@@ -119,6 +131,9 @@ class ReferenceSearch:
         if not isinstance(self.sigma_min, numbers.Real) or not 0.0 <= self.sigma_min < math.inf:
             raise ValueError(
                 f"ReferenceSearch: sigma_min must be a finite number >= 0, got {self.sigma_min!r}")
+        if self.from_noiseless is not None and not isinstance(self.from_noiseless, bool):
+            raise ValueError(f"ReferenceSearch: from_noiseless must be None or a bool, "
+                             f"got {self.from_noiseless!r}")
         self.es_config()  # the budget must cover one generation of every chain
 
     def es_config(self) -> es.ESConfig:
@@ -129,6 +144,12 @@ class ReferenceSearch:
                                init_std=float(self.init_std))
         except ValueError as err:
             raise ValueError(f"ReferenceSearch: {err}") from None
+
+    def for_env(self, env: Any) -> "ReferenceSearch":
+        """These settings with ``rounds`` resolved for ``env`` (what the cache stores)."""
+        if self.rounds is not None:
+            return self
+        return dataclasses.replace(self, rounds=6 if env.stochastic else 3)
 
     def rollouts(self, env: Any) -> int:
         """Rollouts per fitness evaluation for ``env``."""
@@ -192,16 +213,28 @@ def reference_fitness(env: Any, policy: MLPPolicy, thetas: jax.Array, key: jax.A
     return jnp.mean(_trajectory_score(env, traj.outcome, params), axis=-1)
 
 
-def _search_round(env, policy, params, key, fit_key, num_rollouts, config):
+def _search_round(env, policy, params, key, fit_key, num_rollouts, config, start=None):
     def fitness(thetas, _key):
         return reference_fitness(env, policy, thetas, fit_key, params, num_rollouts)
 
     k0, k_es = jax.random.split(key)
-    theta0 = config.init_std * policy.init(k0)
+    theta0 = config.init_std * policy.init(k0) if start is None else start
     return es.one_plus_lambda(fitness, theta0, k_es, config)
 
 
 _search_round_jit = jax.jit(_search_round, static_argnums=(0, 1, 5, 6))
+
+
+def _noiseless(params: Any) -> Any | None:
+    """``params`` at ``noise_std`` = 0 if they have a positive ``noise_std``, else None."""
+    noise = getattr(params, "noise_std", None)
+    if noise is None or not float(noise) > 0.0:
+        return None
+    return dataclasses.replace(params, noise_std=0.0)
+
+
+def _warm(params: Any, search: ReferenceSearch) -> bool:
+    return search.from_noiseless is not False and _noiseless(params) is not None
 
 
 def search_reference(env: Any, params: Any, search: ReferenceSearch = ReferenceSearch(),
@@ -213,13 +246,18 @@ def search_reference(env: Any, params: Any, search: ReferenceSearch = ReferenceS
     """
     env.check_params(params)
     policy = MLPPolicy.for_env(env) if policy is None else policy
+    search = search.for_env(env)
     num_rollouts = search.rollouts(env)
     config = search.es_config()
     key = jax.random.key(search.seed)
     k_fit, k_rounds, k_report = jax.random.split(key, 3)
+    start = None
+    if _warm(params, search):
+        start = jnp.asarray(reference_policy(env, _noiseless(params), search=search,
+                                             policy=policy), jnp.float32)
     best_theta, best_fit = None, -math.inf
     for k in jax.random.split(k_rounds, search.rounds):
-        result = _search_round_jit(env, policy, params, k, k_fit, num_rollouts, config)
+        result = _search_round_jit(env, policy, params, k, k_fit, num_rollouts, config, start)
         if float(result.fitness) > best_fit:
             best_fit, best_theta = float(result.fitness), np.asarray(result.theta, np.float32)
     report_rollouts = REPORT_ROLLOUTS if env.stochastic else 1
@@ -256,6 +294,15 @@ def _params_dict(params: Any) -> dict:
     return out
 
 
+def _search_dict(params: Any, search: ReferenceSearch) -> dict:
+    """The search settings as stored: ``from_noiseless`` only where it applies."""
+    out = dataclasses.asdict(search)
+    del out["from_noiseless"]
+    if _warm(params, search):
+        out["start"] = "noiseless reference"
+    return out
+
+
 def _metadata(env: Any, params: Any, policy: MLPPolicy, search: ReferenceSearch) -> dict:
     """What a cached reference must match to be reused (``measured`` excluded)."""
     import envs
@@ -268,7 +315,7 @@ def _metadata(env: Any, params: Any, policy: MLPPolicy, search: ReferenceSearch)
         "params": _params_dict(params),
         "policy": {"num_inputs": policy.num_inputs, "num_hidden": policy.num_hidden,
                    "num_outputs": policy.num_outputs},
-        "search": dataclasses.asdict(search),
+        "search": _search_dict(params, search.for_env(env)),
         "eval_rollouts": search.rollouts(env),
     }
 
