@@ -1,0 +1,52 @@
+"""benchmarks/merge_results.py: several study folders become one results.csv."""
+
+import csv
+import os
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                "benchmarks"))
+
+import merge_results  # noqa: E402
+from april_jax import report  # noqa: E402
+
+
+def _study(folder, curves):
+    report.write_csv(os.path.join(folder, "results.csv"), curves)
+
+
+def test_merge_keeps_every_row_of_every_folder(tmp_path):
+    rng = np.random.default_rng(0)
+    a = report.Curve("APRIL", "0", rng.random((3, 4)), {"survival": rng.random((3, 4))})
+    b = report.Curve("IRL", "0", rng.random((2, 2)), {"survival": rng.random((2, 2))})
+    c = report.Curve("APRIL", "0.1", rng.random((3, 4)), {"survival": rng.random((3, 4))})
+    for name, curves in (("one", [a]), ("two", [b]), ("three", [c])):
+        os.makedirs(tmp_path / name)
+        _study(str(tmp_path / name), curves)
+    out = tmp_path / "all"
+    merge_results.main([str(tmp_path / n) for n in ("one", "two", "three")] + ["--out", str(out)])
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 3 * 4 + 2 * 2 + 3 * 4          # every (run, iteration) of every curve
+    got = {(r["method"], r["setting"], int(r["run"]), int(r["iteration"])): float(r["value"])
+           for r in rows}
+    for curve in (a, b, c):
+        for run in range(curve.runs):
+            for it in range(curve.points):
+                assert got[(curve.method, curve.setting, run, it + 1)] == pytest.approx(
+                    curve.value[run, it], rel=1e-5)
+
+
+def test_the_same_pair_twice_is_refused(tmp_path):
+    a = report.Curve("APRIL", "0", np.ones((2, 3)))
+    for name in ("one", "two"):
+        os.makedirs(tmp_path / name)
+        _study(str(tmp_path / name), [a])
+    with pytest.raises(SystemExit, match="'APRIL' at setting '0' is in both"):
+        merge_results.main([str(tmp_path / "one"), str(tmp_path / "two"), "--out",
+                            str(tmp_path / "all")])
+    with pytest.raises(SystemExit, match="no results at"):
+        merge_results.main([str(tmp_path / "missing"), "--out", str(tmp_path / "all")])
