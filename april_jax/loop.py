@@ -184,8 +184,17 @@ class APRILConfig:
         (``patience``; the solver's own default is 4000) and hands it to the
         solver's exact active-set finish (``finish_rounds``), which certifies
         most of them: on cancer (σ = 0.1, 3 runs × 40 queries) the unconverged
-        AEUS solves went from 253 to 96 with the same results. The rest are
-        counted in the health table (``unconverged``).
+        AEUS solves went from 253 to 96 with the same results (before σ0
+        scaled with the dimension). The rest sit at float32's floor: more
+        patience (100,000 steps, 16 finish rounds) leaves them unconverged,
+        and re-solving every such candidate in float64 changes no
+        self-training choice (benchmarks/unconverged.py, cancer σ = 0.1 and
+        0, 3 runs × 40 queries: [1, 0, 1] and [0, 0, 0] unconverged
+        candidates, float32 AEUS within 3.2e-5 relative of float64, θ,
+        chain, step sizes, answers and recorded values bit-identical). They
+        are still counted (``unconverged`` in :meth:`APRILMethod.health` and
+        the results' health CSV), and printed as an information line, not as
+        a column of the health table.
       aeus_chunk, aeus_method: how AEUS batches its problems (see
         :func:`april_jax.criteria.aeus`); the work queue (default) keeps one
         slow problem from holding up a whole chunk.
@@ -537,8 +546,10 @@ class APRILMethod:
 
         ``nonfinite``: trajectories with a non-finite sensorimotor value;
         ``dropped_clusters``: sensorimotor clusters the archive had no room
-        for (``cluster_capacity``); ``unconverged``: AEUS RankSVM solves that
-        stopped at their cap (``solver.patience`` or ``max_iter``).
+        for (``cluster_capacity``); ``unconverged``: self-training candidates
+        with an AEUS RankSVM solve that stopped at its cap (``solver.patience``
+        or ``max_iter``) unconverged (informational, see
+        :attr:`APRILConfig.solver`).
         """
         import numpy as np
 

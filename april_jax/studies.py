@@ -173,11 +173,30 @@ def check_study_arguments(ap, args) -> None:
         start_distributed(ap, args)
 
 
+#: Health counts printed as an information line, not a column of the table:
+#: AEUS solves left at float32's floor (APRILConfig.solver); re-solving them in
+#: float64 changed no self-training choice (benchmarks/unconverged.py).
+_INFORMATIONAL_HEALTH = ("unconverged",)
+
+
 def _print_health(curves) -> None:
-    table = report.health_table(curves)
+    """The health table of real trouble, then one information line per
+    :data:`_INFORMATIONAL_HEALTH` count that is nonzero somewhere."""
+    table = report.health_table([report.Curve(
+        c.method, c.setting, c.value, c.extras,
+        {k: v for k, v in c.health.items() if k not in _INFORMATIONAL_HEALTH})
+        for c in curves])
     if table:
         print("numerical health (runs affected / runs, total count (largest in one run)):")
         print(table)
+    for k in _INFORMATIONAL_HEALTH:
+        cells = [f"{c.method} {c.setting}: {int(np.sum(v > 0))}/{v.size} runs, {int(v.sum())} "
+                 f"({int(v.max())})" for c in curves
+                 if (v := c.health.get(k)) is not None and v.size and v.max() > 0]
+        if cells:
+            print(f"info, not a fault: {report.HEALTH_LABELS[k]} (AEUS, at float32's floor; "
+                  f"re-solved in float64 they changed no self-training choice on cancer, "
+                  f"benchmarks/unconverged.py): " + "; ".join(cells))
 
 
 def _finish(out: str | None, name: str, curves: list[report.Curve], panels,
