@@ -238,8 +238,12 @@ def _warm(params: Any, search: ReferenceSearch) -> bool:
 
 
 def search_reference(env: Any, params: Any, search: ReferenceSearch = ReferenceSearch(),
-                     policy: MLPPolicy | None = None) -> Reference:
-    """Run the long search (no cache) and measure the result.
+                     policy: MLPPolicy | None = None, cache_dir: str | None = None) -> Reference:
+    """Run the long search and measure the result (nothing is written for ``params``).
+
+    A warm-started noisy level (``search.from_noiseless``) reads, or finds and
+    caches, the noiseless reference in ``cache_dir`` (default
+    :data:`DEFAULT_CACHE_DIR`).
 
     Returns:
       :class:`Reference` with ``theta`` (n,) and ``meta`` (see :func:`_metadata`).
@@ -253,8 +257,8 @@ def search_reference(env: Any, params: Any, search: ReferenceSearch = ReferenceS
     k_fit, k_rounds, k_report = jax.random.split(key, 3)
     start = None
     if _warm(params, search):
-        start = jnp.asarray(reference_policy(env, _noiseless(params), search=search,
-                                             policy=policy), jnp.float32)
+        start = jnp.asarray(reference_policy(env, _noiseless(params), cache_dir=cache_dir,
+                                             search=search, policy=policy), jnp.float32)
     best_theta, best_fit = None, -math.inf
     for k in jax.random.split(k_rounds, search.rounds):
         result = _search_round_jit(env, policy, params, k, k_fit, num_rollouts, config, start)
@@ -426,7 +430,7 @@ def reference_policy(env: Any, params: Any, *, cache_dir: str | None = None,
         ref = load_reference(env, params, cache_dir=cache_dir, search=search, policy=policy)
         if ref is not None:
             return ref.theta
-    ref = search_reference(env, params, search, policy)
+    ref = search_reference(env, params, search, policy, cache_dir)
     path = reference_path(env, params, cache_dir)
     try:
         _write(path, ref)

@@ -3,6 +3,7 @@ noisy level from the noiseless reference (april_jax.reference)."""
 
 import dataclasses
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -45,9 +46,11 @@ def test_noisy_search_starts_from_the_noiseless_reference(tmp_path):
     the cache says where the search started, and a cold search is another file."""
     env, base = envs.make("cancer")
     cache = str(tmp_path)
-    noiseless = reference.reference_policy(env, base, cache_dir=cache, search=TINY)
+    shipped = {name: os.path.getmtime(os.path.join(reference.DEFAULT_CACHE_DIR, name))
+               for name in os.listdir(reference.DEFAULT_CACHE_DIR)}
     noisy = dataclasses.replace(base, noise_std=0.1)
-    theta = reference.reference_policy(env, noisy, cache_dir=cache, search=TINY)
+    theta = reference.reference_policy(env, noisy, cache_dir=cache, search=TINY)  # finds both
+    noiseless = reference.load_reference(env, base, cache_dir=cache, search=TINY).theta
     with np.load(reference.reference_path(env, noisy, cache), allow_pickle=False) as data:
         meta = json.loads(str(data["meta"]))
     assert meta["search"]["start"] == "noiseless reference"
@@ -61,3 +64,7 @@ def test_noisy_search_starts_from_the_noiseless_reference(tmp_path):
     np.testing.assert_allclose(meta["measured"]["fitness"], found_fit, rtol=1e-5)
     cold = dataclasses.replace(TINY, from_noiseless=False)
     assert reference.load_reference(env, noisy, cache_dir=cache, search=cold) is None
+    # Everything went to the given cache: the shipped files are untouched.
+    assert sorted(os.listdir(cache)) == ["cancer.npz", "cancer_noise_std0.1.npz"]
+    assert shipped == {name: os.path.getmtime(os.path.join(reference.DEFAULT_CACHE_DIR, name))
+                       for name in os.listdir(reference.DEFAULT_CACHE_DIR)}
