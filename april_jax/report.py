@@ -198,8 +198,12 @@ def summary_table(curves: Sequence[Curve], success: tuple[str, float],
       success: ``("<", 1000)`` for mountain car (reached the top),
         ``("<", 0.1)`` for cancer (M + W < 0.1).
       extra: an extras column to show beside (``"survival"``).
+
+    Curves of different lengths share the columns up to the longest; a
+    curve's cells past its own length read "—" (e.g. an IRL variant run for
+    fewer iterations than APRIL's queries).
     """
-    points = min(c.points for c in curves)
+    points = max(c.points for c in curves)
     ts = checkpoints(points, wanted)
     head = "| method | setting | " + " | ".join(f"{t} queries" for t in ts) + " |"
     sep = "|---|---|" + "---|" * len(ts)
@@ -207,6 +211,9 @@ def summary_table(curves: Sequence[Curve], success: tuple[str, float],
     for c in curves:
         cells = []
         for t in ts:
+            if t > c.points:
+                cells.append("—")
+                continue
             v = c.value[:, t - 1]
             se = v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else float("nan")
             s = _success(c, success)[:, t - 1].mean()

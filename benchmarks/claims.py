@@ -44,11 +44,17 @@ def _stats(c, t):
 
 
 def catches_up(a, b):
-    """First t from which mean(a) <= mean(b) + se(b) for every later t (None: never)."""
+    """First t from which mean(a) <= mean(b) + se(b) for every later t (None: never).
+
+    A ``b`` shorter than ``a`` (an IRL variant run for fewer iterations) is
+    held at its last point: its level after its last iteration."""
     ma = a.value.mean(0)
     mb = b.value.mean(0)
     sb = b.value.std(0, ddof=1) / np.sqrt(b.runs)
-    ok = ma <= mb + sb
+    if len(mb) < len(ma):
+        mb = np.concatenate([mb, np.full(len(ma) - len(mb), mb[-1])])
+        sb = np.concatenate([sb, np.full(len(ma) - len(sb), sb[-1])])
+    ok = ma <= mb[:len(ma)] + sb[:len(ma)]
     for t in range(len(ok)):
         if ok[t:].all():
             return t + 1
@@ -101,8 +107,10 @@ def cancer(curves):
             print(_line(f"{irl.method}", irl, 2, 0.1, "survival"))
             if april is not None:
                 t = catches_up(april, irl)
+                held = (f" (IRL's {irl.points} iterations, then held at its last)"
+                        if irl.points < april.points else "")
                 print(f"    APRIL catches up with {irl.method}: "
-                      f"{'never (within 40)' if t is None else f'from query {t}'}")
+                      f"{'never (within 40)' if t is None else f'from query {t}'}{held}")
         if april is not None:
             for t in (15, 24, 40):
                 if t <= april.points:

@@ -109,7 +109,7 @@ def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None =
         groups.setdefault(task_of(c.setting), []).append(c)
     out = []
     for task, group in groups.items():
-        points = min(c.points for c in group)
+        points = max(c.points for c in group)  # shorter curves read "—" past their end
         ts = list(queries) if queries else report.checkpoints(points) or [points]
         bad = [t for t in ts if not 1 <= t <= points]
         if bad:

@@ -50,3 +50,13 @@ def test_the_same_pair_twice_is_refused(tmp_path):
                             str(tmp_path / "all")])
     with pytest.raises(SystemExit, match="no results at"):
         merge_results.main([str(tmp_path / "missing"), "--out", str(tmp_path / "all")])
+
+
+def test_a_shorter_curve_reads_a_dash_past_its_end():
+    long = report.Curve("APRIL", "0", np.array([[3.0, 2.0, 1.0, 0.0], [1.0, 1.0, 1.0, 1.0]]))
+    short = report.Curve("IRL", "0", np.array([[0.5, 0.0], [0.5, 1.0]]))
+    table = report.summary_table([long, short], ("<", 0.1), wanted=[2, 4])
+    rows = {line.split("|")[1].strip(): [cell.strip() for cell in line.split("|")[3:-1]]
+            for line in table.splitlines()[2:]}
+    assert rows["IRL"][1] == "—" and rows["APRIL"][1].startswith("0.5 ± 0.5")
+    assert rows["IRL"][0].startswith("0.5 ± 0.5") and rows["APRIL"][0].startswith("1.5 ± 0.5")
