@@ -27,7 +27,7 @@ from april_jax.loop import APRILConfig, APRILMethod
 from april_jax.policy import MLPPolicy
 
 __all__ = ["LABELS", "METHODS", "make_method", "run_method", "fig2", "fig3", "swarm",
-           "NOISE_LEVELS", "SUCCESS", "SWARM_METHODS"]
+           "IRL_BUDGET", "IRL_ITERATIONS", "NOISE_LEVELS", "SUCCESS", "SWARM_METHODS"]
 
 METHODS = ("april", "irl", "irl-goal", "cmaes", "onebit", "april-utility")
 """Method names of ``april run --method`` and the studies."""
@@ -37,6 +37,14 @@ LABELS = {"april": "APRIL", "irl": "IRL", "irl-goal": "IRL+terminal+closest",
 """``irl`` is SPEC §6's reading; ``irl-goal`` its strongest honest variant: a
 terminal feature (the goal on mountain car, death on cancer) and Abbeel & Ng's
 final selection of the policy closest to μ_E (see :mod:`april_jax.irl`)."""
+
+IRL_BUDGET = 2000
+"""Fig. 2's policy-search budget per iteration of ``irl-goal`` (the strongest
+honest IRL): with APRIL's 200 the search falls short of the reference on its
+own objective; 2000 closes that gap (benchmarks/irl_cancer.py, docs/cancer.md)."""
+
+IRL_ITERATIONS = 10
+"""Fig. 2's IRL iterations (its claims concern iterations 2 and 7)."""
 
 NOISE_LEVELS = (0.0, 0.05, 0.1, 0.2)
 """Fig. 2's noise levels σ of the cancer dynamics."""
@@ -214,13 +222,16 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
          seed: int = 0, out: str | None = "results/fig2", methods: Sequence[str] = (
              "april", "irl", "irl-goal", "cmaes"), resume: bool = False, progress: bool | None = None,
          budget: int = 200, preference: str = "final_sum",
-         irl_budget: int | None = None) -> list[report.Curve]:
+         irl_budget: int | None = IRL_BUDGET,
+         irl_iterations: int | None = IRL_ITERATIONS) -> list[report.Curve]:
     """Fig. 2: cancer treatment at each noise level, every method.
 
     ``preference`` is the emulated expert (``envs.make("cancer",
     preference=...)``): ``"final_sum"``, the paper's, or ``"survival"``;
     ``irl_budget`` the policy-search budget per iteration of ``irl-goal``
-    (default ``budget``).
+    (default :data:`IRL_BUDGET`; ``None``: ``budget``); ``irl_iterations``
+    the IRL iterations run (default :data:`IRL_ITERATIONS`, at most
+    ``iterations``; ``None``: ``iterations``).
     """
     import envs
 
@@ -230,10 +241,13 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
         params = dataclasses.replace(base, noise_std=float(s))
         row = []
         for m in methods:
-            c, sec = run_method(m, env, params, f"{s:g}", runs=runs, points=iterations,
+            points = iterations
+            if m.startswith("irl") and irl_iterations is not None:
+                points = min(iterations, irl_iterations)
+            c, sec = run_method(m, env, params, f"{s:g}", runs=runs, points=points,
                                 seed=seed, out=out, resume=resume, progress=progress,
                                 budget=budget, irl_budget=irl_budget)
-            print(f"  cancer σ={s:g} {c.method}: {runs} runs x {iterations} in {sec:.1f} s")
+            print(f"  cancer σ={s:g} {c.method}: {runs} runs x {points} in {sec:.1f} s")
             row.append(c)
         curves += row
         panels.append((f"cancer, noise σ = {s:g}", row))
