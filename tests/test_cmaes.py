@@ -251,7 +251,10 @@ def test_vmap_over_runs_equals_loop():
     for r in range(3):
         one = single(means[r], keys[r])
         for x, y in zip(batched, one):
-            np.testing.assert_allclose(x[r], y, rtol=1e-4, atol=1e-5)
+            # A batched eigh (XLA's CPU kernel for a stack of matrices) rounds
+            # differently from a single one; after three generations float32
+            # entries of order 1 differ by up to ~2e-5 (jax 0.10.2).
+            np.testing.assert_allclose(x[r], y, rtol=1e-4, atol=5e-5)
 
 
 def test_tell_uses_only_the_order():
