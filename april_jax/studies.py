@@ -360,8 +360,13 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
           iterations: int = 40, seed: int = 0, out: str | None = "results/swarm",
           methods: Sequence[str] = SWARM_METHODS, num_robots: int = 8, budget: int = 200,
           resume: bool = False, progress: bool | None = None, gif: bool = True,
-          devices: int | None = None, capacity: int = SWARM_CAPACITY) -> dict:
+          devices: int | None = None, capacity: int = SWARM_CAPACITY,
+          sigma0: float | None = None) -> dict:
     """The swarm study (issue 6): APRIL and the baselines on each collective target.
+
+    ``sigma0``: the self-training / IRL policy-search step size (``None``: by
+    the policy's dimension, 1.0 for 8 robots; docs/swarm.md was measured
+    with 0.5, the default before the rule).
 
     Returns a dict with the curves, the random-policy metrics per target, the
     rollout throughput and APRIL's per-iteration wall time per target.
@@ -415,7 +420,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
               f"{rand_metric.min():.3f}")
         row, snaps = [rand_curve], {}
         for m in methods:
-            method = make_method(m, env, iterations, budget=budget,
+            method = make_method(m, env, iterations, budget=budget, sigma0=sigma0,
                                  capacity=None if m == "cmaes" else capacity)
             ck = None if out is None else os.path.join(out, "checkpoints",
                                                        f"{m}_swarm_{target}.npz")

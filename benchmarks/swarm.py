@@ -2,7 +2,7 @@
 
     python benchmarks/swarm.py [--runs 21] [--iterations 40] [--target all]
         [--seed 0] [--out results/swarm] [--methods april cmaes irl]
-        [--robots 8] [--budget 200] [--capacity 256] [--devices N] [--resume]
+        [--robots 8] [--budget 200] [--sigma0 S] [--capacity 256] [--devices N] [--resume]
         [--no-gif]
 
 For each target (``aggregation``: value = the robots' final mean distance to
@@ -49,6 +49,9 @@ def main(argv=None):
                     choices=["april", "cmaes", "irl", "irl-goal", "onebit", "april-utility"])
     ap.add_argument("--robots", type=int, default=8)
     ap.add_argument("--budget", type=int, default=200)
+    ap.add_argument("--sigma0", type=float, default=None,
+                    help="self-training step size (default: by the policy's dimension, 1.0 "
+                         "for 8 robots; docs/swarm.md was measured with 0.5)")
     ap.add_argument("--capacity", type=int, default=studies.SWARM_CAPACITY,
                     help="cluster buffer K_max of APRIL and IRL (default 256)")
     ap.add_argument("--resume", action="store_true")
@@ -63,13 +66,15 @@ def main(argv=None):
             ap.error(f"--{name} must be an integer >= {low}, got {getattr(args, name)}")
     if args.seed < 0:
         ap.error(f"--seed must be an integer >= 0, got {args.seed}")
+    if args.sigma0 is not None and not 0 < args.sigma0 < float("inf"):
+        ap.error(f"--sigma0 must be a finite number > 0, got {args.sigma0}")
     _compile_cache()
     targets = ("aggregation", "dispersion") if args.target == "all" else (args.target,)
     t0 = time.perf_counter()
     studies.swarm(targets, runs=args.runs, iterations=args.iterations, seed=args.seed,
                   out=args.out, methods=args.methods, num_robots=args.robots,
                   budget=args.budget, resume=args.resume, devices=args.devices,
-                  capacity=args.capacity,
+                  capacity=args.capacity, sigma0=args.sigma0,
                   progress=False if args.no_progress else None, gif=not args.no_gif)
     print(f"swarm: total wall time {time.perf_counter() - t0:.1f} s")
 
