@@ -37,8 +37,12 @@ finish then solves the free rows' equations (:func:`_finish`, at most
 tolerance (tests/test_ranksvm_scale.py, against cvxpy). Where the margins' own
 rounding, ``eps·Σ_j |Q_ij α_j|``, exceeds the tolerance (rows of large norm with
 more rows than dimensions, not separable) float32 cannot certify the optimum
-and the solver reports ``converged=False``; pass float64 rows with
-``jax_enable_x64`` for those. ``w = Dᵀα`` is formed in the rows' precision, so
+and the solver reports ``converged=False``. With many more rows than
+dimensions (t = 100, D = 30; t = 200, D = 50) it stays unconverged in float64
+too: the dual is degenerate there (its solution is not unique) and FISTA's
+``w = Dᵀα`` approaches ``w*`` slowly (``benchmarks/ranksvm_large_norm.py``
+prints the grid). APRIL's own rows, differences of behaviour vectors on the
+simplex, never meet this. ``w = Dᵀα`` is formed in the rows' precision, so
 ``F`` re-evaluated at ``w`` in D-space can differ from ``objective`` by that
 rounding.
 

@@ -31,7 +31,8 @@ def _rows(seed, t, d):
 
 
 # t ≤ D: the float32 margins can be certified (see the module docstring of
-# ranksvm for t > D, where the margins' own rounding exceeds the tolerance).
+# ranksvm and benchmarks/ranksvm_large_norm.py for t > D, not separable, where
+# the solver reports converged=False, in float64 too when t ≫ D).
 CASES = [(3, 30), (10, 30), (30, 30), (30, 100), (60, 100), (30, 400), (60, 400)]
 
 
