@@ -1,7 +1,10 @@
-"""The fixed scales of gymnax's infinite observation bounds (envs/gymnax_scales.json).
+"""The fixed scales of gymnax's infinite observation bounds (envs/gymnax_scales.json),
+and of brax's observations (envs/brax_scales.json).
 
     python benchmarks/gymnax_scales.py [CartPole-v1 ...] [--policies 1000] [--seed 0]
         [--quantile 0.99] [--out envs/gymnax_scales.json]
+    python benchmarks/gymnax_scales.py --brax inverted_pendulum [--backend positional]
+        [--episode-length 200] [--out envs/brax_scales.json]
 
 Where an observation bound is infinite, ``envs.from_gymnax`` divides that
 coordinate by a fixed scale instead of the bounds. This script chooses it once:
@@ -10,6 +13,9 @@ network (the policies APRIL starts from; the infinite coordinates provisionally
 divided by 1) for one episode each, and takes the ``--quantile`` of |obs| over
 every valid step of every policy, rounded up to two significant digits. With no
 ids it does gymnax's classic-control ids that have an infinite bound. The file is written atomically; the entries of other ids are kept.
+
+``--brax NAME ...`` does the same for brax envs, whose every observation
+coordinate is unbounded (every coordinate gets a scale).
 """
 
 import argparse
@@ -35,7 +41,7 @@ def _round_up(x: float) -> float:
     if x <= 0:
         return 1.0
     e = math.floor(math.log10(x)) - 1
-    return math.ceil(x / 10.0 ** e) * 10.0 ** e
+    return float(f"{math.ceil(x / 10.0 ** e) * 10.0 ** e:.6g}")
 
 
 def infinite_coordinates(env_id: str) -> list[int]:
@@ -81,6 +87,26 @@ def scales(env_id: str, policies: int, seed: int, quantile: float) -> dict:
             "script": "benchmarks/gymnax_scales.py"}
 
 
+def brax_scales(name: str, backend: str, episode_length: int, policies: int, seed: int,
+                quantile: float) -> dict:
+    from april_jax.policy import MLPPolicy
+    from envs import brax_adapter as ba
+
+    benv = ba._make_brax(name, backend, ())
+    dim = int(benv.observation_size)
+    env, params = envs.from_brax(name, backend=backend, episode_length=episode_length,
+                                 obs_scale=[1.0] * dim)
+    policy = MLPPolicy.for_env(env)
+    k_theta, k_roll = jax.random.split(jax.random.key(seed))
+    obs = _observations(env, policy, policy.init(k_theta, (policies,)), k_roll, params)
+    return {"scale": [_round_up(float(np.quantile(np.abs(obs[:, i]), quantile)))
+                      for i in range(dim)],
+            "policies": policies, "seed": seed, "quantile": quantile,
+            "steps": int(obs.shape[0]), "backend": backend, "episode_length": episode_length,
+            "max_abs": [float(np.max(np.abs(obs[:, i]))) for i in range(dim)],
+            "script": "benchmarks/gymnax_scales.py --brax"}
+
+
 def _observations(env, policy, thetas, key, params) -> np.ndarray:
     """(steps, obs_dim) every observation a policy acted on, over all policies."""
     import jax.numpy as jnp
@@ -116,20 +142,45 @@ def main(argv=None):
     ap.add_argument("--policies", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quantile", type=float, default=0.99)
-    ap.add_argument("--out", default=ga.SCALES_PATH)
+    ap.add_argument("--out", default=None, help="default envs/gymnax_scales.json, or "
+                                                 "envs/brax_scales.json with --brax")
+    ap.add_argument("--brax", nargs="+", default=None, metavar="NAME",
+                    help="brax env names instead of gymnax ids")
+    ap.add_argument("--backend", default="positional")
+    ap.add_argument("--episode-length", type=int, default=200)
     args = ap.parse_args(argv)
     if args.policies < 1:
         ap.error(f"--policies must be an integer >= 1, got {args.policies}")
     if not 0 < args.quantile <= 1:
         ap.error(f"--quantile must be in (0, 1], got {args.quantile}")
+    import json
+
+    from april_jax.report import write_text_atomic
+
+    if args.brax:
+        from envs import brax_adapter as ba
+
+        out = args.out or ba.SCALES_PATH
+        table = {}
+        if os.path.exists(out):
+            with open(out, encoding="utf-8") as f:
+                table = json.load(f)
+        for name in args.brax:
+            entry = brax_scales(name, args.backend, args.episode_length, args.policies,
+                                args.seed, args.quantile)
+            table[name] = entry
+            print(f"brax {name}: scale {entry['scale']} (|obs| quantile {args.quantile} over "
+                  f"{entry['steps']} steps of {args.policies} random policies; max "
+                  f"{[round(x, 3) for x in entry['max_abs']]})")
+        write_text_atomic(out, json.dumps(table, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {out}")
+        return
+    args.out = args.out or ga.SCALES_PATH
     names = ga.gymnax_names()
     bad = [i for i in args.ids if i not in names]
     if bad:
         ap.error(f"unknown gymnax ids {bad}; valid: {', '.join(names)}")
     ids = args.ids or list(CLASSIC)
-    import json
-
-    from april_jax.report import write_text_atomic
 
     table = {}
     if os.path.exists(args.out):

@@ -296,6 +296,10 @@ class GymnaxEnv(Environment[GymnaxState, Any, GymnaxOutcome]):
             return jnp.zeros(jnp.shape(outcome.ret), bool)
         return outcome.ret >= self.solved
 
+    def success_threshold(self) -> tuple[str, float]:
+        """``(op, value)`` on the metric (minus the return) for the studies' tables."""
+        return ("<=", -self.solved) if self.solved is not None else ("<", -float("inf"))
+
     def score(self, outcome: GymnaxOutcome, params: Any) -> jax.Array:
         """The return (larger is better; the reference search and the Boltzmann expert)."""
         del params

@@ -1,0 +1,62 @@
+"""Which brax pipeline and episode length make a brax task feasible on a CPU.
+
+    python benchmarks/brax_backends.py [--env inverted_pendulum] [--backends positional spring generalized mjx]
+        [--episode-length 200] [--candidates 22] [--trajectories 11]
+
+Rolls out ``--candidates`` random policies × ``--trajectories`` trajectories (one
+twentieth of an APRIL self-training budget of 200 at K = 11, per run) for the
+whole episode with each backend, through ``april_jax.rollout`` (the path APRIL
+uses), and prints the compile time, the run time, the environment steps per
+second and the random policies' mean return (the backends' physics differ, so
+their returns do too).
+"""
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import envs  # noqa: E402
+from april_jax.policy import MLPPolicy  # noqa: E402
+from april_jax.rollout import rollout  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", default="inverted_pendulum")
+    ap.add_argument("--backends", nargs="+", default=["positional", "spring", "generalized",
+                                                       "mjx"])
+    ap.add_argument("--episode-length", type=int, default=200)
+    ap.add_argument("--candidates", type=int, default=22)
+    ap.add_argument("--trajectories", type=int, default=11)
+    args = ap.parse_args(argv)
+    print(f"brax {args.env}: {args.candidates} random policies x {args.trajectories} "
+          f"trajectories x {args.episode_length} steps, on {jax.devices()[0].platform} "
+          f"({os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f})")
+    for backend in args.backends:
+        env, params = envs.from_brax(args.env, backend=backend,
+                                     episode_length=args.episode_length)
+        policy = MLPPolicy.for_env(env)
+        thetas = policy.init(jax.random.key(0), (args.candidates,))
+        t0 = time.perf_counter()
+        jax.block_until_ready(rollout(env, policy, thetas, jax.random.key(1), params,
+                                      args.trajectories, early_exit_chunk=0))
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        traj = jax.block_until_ready(rollout(env, policy, thetas, jax.random.key(2), params,
+                                             args.trajectories, early_exit_chunk=0))
+        run_s = time.perf_counter() - t0
+        steps = args.candidates * args.trajectories * args.episode_length
+        ret = np.asarray(traj.outcome.ret)
+        print(f"  {backend:12s} compile + first run {compile_s:6.1f} s, run {run_s:6.3f} s = "
+              f"{steps / run_s / 1e3:8.1f}k env steps/s; random policies' return mean "
+              f"{ret.mean():.1f}, max {ret.max():.1f}")
+
+
+if __name__ == "__main__":
+    main()
