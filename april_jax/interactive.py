@@ -37,6 +37,7 @@ says so. A bad line anywhere else is an error (later answers depend on it).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime
 import hashlib
@@ -248,6 +249,58 @@ def _show_first(method: APRILMethod, key, params):
     return theta, outcome, traj.sensorimotor[0, 0], traj.valid[0, 0]
 
 
+def _demo_key(state):
+    """The demonstration key of the iteration at ``state`` (as ``_show`` draws it)."""
+    return jax.random.split(state.key[0], 3)[2]
+
+
+# Self-training progress: a reporting copy of the method calls the host after
+# each batched fitness evaluation; the listener is set only around a query.
+_LISTENER: list = []
+
+
+def _tick(_values) -> None:
+    if _LISTENER:
+        fn, count, total = _LISTENER[0]
+        count[0] += 1
+        fn(min(count[0], total), total)
+
+
+class _listening:
+    def __init__(self, fn, total):
+        self.entry = (fn, [0], total)
+
+    def __enter__(self):
+        _LISTENER[:] = [self.entry]
+
+    def __exit__(self, *exc):
+        _LISTENER.clear()
+
+
+@dataclasses.dataclass(frozen=True)
+class _Reporting(APRILMethod):
+    """:class:`APRILMethod` whose self-training fitness reports each call to the host."""
+
+    def _fitness(self, arch, params):
+        inner = super()._fitness(arch, params)
+
+        def fitness(thetas, keys):
+            value, aux = inner(thetas, keys)
+            jax.debug.callback(_tick, value)
+            return value, aux
+
+        return fitness
+
+
+def _fitness_calls(method: APRILMethod) -> int:
+    """Batched fitness evaluations of one self-training search."""
+    es = method.config.es
+    if method.config.optimizer == "cmaes":
+        from april_jax import cmaes
+        return max(1, es.budget // cmaes.CMAESConfig(method.policy.num_params).popsize)
+    return 1 + es.generations
+
+
 def _next_key(key):
     return jax.random.split(key, 3)[0]
 
@@ -289,6 +342,7 @@ class Shown:
     outcome_tree: Any
     sm: np.ndarray
     valid: np.ndarray
+    key: Any = None      # the demonstration's rollout key (to re-trace it in physical units)
 
     @property
     def candidate(self) -> str:
@@ -581,10 +635,14 @@ class Session:
         key = jax.random.key(self.seed)
         self.state = self.method.init(key, params, 1)
         theta, outcome, sm, valid = _show_first(self.method, key, params)
+        k_first = self.method._init_keys(jax.random.split(key, 1)[0])[1]
         first = Shown(0, np.asarray(theta), _outcome_dict(outcome), outcome, np.asarray(sm),
-                      np.asarray(valid))
+                      np.asarray(valid), k_first)
         self.demos: list[Shown] = [first]     # by archive index
+        self.history: list[Shown] = []        # every answered query's new demonstration
         self._best = 0
+        self._reporting = _Reporting(self.method.env, self.method.policy, self.method.queries,
+                                     self.method.config, self.method.expert)
 
     @property
     def best(self) -> Shown:
@@ -599,7 +657,8 @@ class Session:
     def _demo(self, theta: np.ndarray, iteration: int) -> tuple[Demo, Shown]:
         demo = _show(self.method, self.state, jnp.asarray(theta, jnp.float32), self.params)
         shown = Shown(iteration, np.asarray(theta, np.float32), _outcome_dict(demo.outcome),
-                      demo.outcome, np.asarray(demo.sm), np.asarray(demo.valid))
+                      demo.outcome, np.asarray(demo.sm), np.asarray(demo.valid),
+                      _demo_key(self.state))
         return demo, shown
 
     def _apply(self, demo: Demo, shown: Shown, answer: str):
@@ -626,12 +685,24 @@ class Session:
             self.mismatches.append(rec["iteration"])
         self._apply(demo, shown, rec["answer"])
         self.answers.append(rec)
+        self.history.append(shown)
 
     # ----- live
 
-    def query(self) -> Query:
-        """Self-train, demonstrate and return the next query (jitted; seconds)."""
-        theta, chain, _ = _propose(self.method, self.state, self.params)
+    def query(self, progress: Callable[[int, int], None] | None = None) -> Query:
+        """Self-train, demonstrate and return the next query (jitted; seconds).
+
+        ``progress(done, total)``, if given, is called from JAX's host-callback
+        thread after each batched fitness evaluation of self-training: once
+        for the start points, then once per generation (``total`` = 1 +
+        generations). The search is one compiled program with or without a
+        listener (its host callback then does nothing), so a terminal session
+        and the web page propose the same candidates.
+        """
+        total = _fitness_calls(self.method)
+        with _listening(progress, total) if progress else contextlib.nullcontext():
+            theta, chain, _ = jax.block_until_ready(
+                _propose(self._reporting, self.state, self.params))
         demo, shown = self._demo(np.asarray(theta), self.done + 1)
         return Query(iteration=self.done + 1, total=self.capacity, new=shown, best=self.best,
                      chain=int(chain), key=self.state.key[0], env=self.env, params=self.params,
@@ -659,6 +730,7 @@ class Session:
                "success": None if perf is None else float(perf.success[0, 0])}
         _append(self.log, rec)
         self.answers.append(rec)
+        self.history.append(shown)
         return rec
 
     def run(self, expert: Expert, iterations: int | None = None,
