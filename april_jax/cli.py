@@ -1,7 +1,7 @@
 """The ``april`` console script.
 
     april demo [--env mountain_car] [--policies 1000] [--seed 0] [--out DIR]
-    april run --env {mountain_car,cancer,swarm} --method {april,irl,cmaes,onebit,april-utility}
+    april run --env {mountain_car,cancer,swarm,gymnax:NAME,brax:NAME} --method {april,irl,cmaes,onebit,april-utility}
               --runs R --iterations T [--noise S] [--target T --robots N] [--seed N]
               --out DIR [--resume]
               [--budget B] [--no-progress]
@@ -57,6 +57,17 @@ def _int_at_least(name, minimum):
 
 def _positive_int(name):
     return _int_at_least(name, 1)
+
+
+def _env_name(text):
+    """An ``envs.make`` name: one of the project's envs, ``gymnax:NAME`` or ``brax:NAME``."""
+    import envs
+
+    try:
+        envs.check_name(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err).replace("envs.make: ", "")) from None
+    return text
 
 
 def _demo(args) -> int:
@@ -379,7 +390,9 @@ def main(argv: list[str] | None = None) -> int:
     from april_jax.studies import METHODS
 
     run = sub.add_parser("run", help="R independent runs of one method; results.csv and a table")
-    run.add_argument("--env", required=True, choices=["mountain_car", "cancer", "swarm"])
+    run.add_argument("--env", required=True, type=_env_name,
+                     help="mountain_car, cancer, swarm, gymnax:NAME (e.g. gymnax:CartPole-v1) "
+                          "or brax:NAME (e.g. brax:inverted_pendulum)")
     run.add_argument("--method", required=True, choices=list(METHODS))
     run.add_argument("--runs", type=_positive_int("--runs"), default=11)
     run.add_argument("--iterations", type=_positive_int("--iterations"), default=40,

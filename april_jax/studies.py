@@ -55,7 +55,10 @@ SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
 
 def success_threshold(env: Any) -> tuple[str, float]:
     """``(op, value)`` of :data:`SUCCESS` for ``env``; the swarm's by its target
-    (aggregation: spread < 0.3; dispersion: value = −nn distance < −3)."""
+    (aggregation: spread < 0.3; dispersion: value = −nn distance < −3); an env
+    with its own ``success_threshold()`` (the gymnax and brax adapters) gives it."""
+    if hasattr(env, "success_threshold"):
+        return env.success_threshold()
     if env.name == "swarm":
         from envs.swarm import AGGREGATED, DISPERSED
 

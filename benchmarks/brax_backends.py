@@ -1,6 +1,6 @@
 """Which brax pipeline and episode length make a brax task feasible on a CPU.
 
-    python benchmarks/brax_backends.py [--env inverted_pendulum] [--backends positional spring generalized mjx]
+    python benchmarks/brax_backends.py [--env inverted_pendulum] [--backends spring positional generalized]
         [--episode-length 200] [--candidates 22] [--trajectories 11]
 
 Rolls out ``--candidates`` random policies × ``--trajectories`` trajectories (one
@@ -29,8 +29,7 @@ from april_jax.rollout import rollout  # noqa: E402
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--env", default="inverted_pendulum")
-    ap.add_argument("--backends", nargs="+", default=["positional", "spring", "generalized",
-                                                       "mjx"])
+    ap.add_argument("--backends", nargs="+", default=["spring", "positional", "generalized"])
     ap.add_argument("--episode-length", type=int, default=200)
     ap.add_argument("--candidates", type=int, default=22)
     ap.add_argument("--trajectories", type=int, default=11)

@@ -3,8 +3,8 @@ and of brax's observations (envs/brax_scales.json).
 
     python benchmarks/gymnax_scales.py [CartPole-v1 ...] [--policies 1000] [--seed 0]
         [--quantile 0.99] [--out envs/gymnax_scales.json]
-    python benchmarks/gymnax_scales.py --brax inverted_pendulum [--backend positional]
-        [--episode-length 200] [--out envs/brax_scales.json]
+    python benchmarks/gymnax_scales.py --brax inverted_pendulum [--backend spring]
+        [--episode-length 100] [--out envs/brax_scales.json]
 
 Where an observation bound is infinite, ``envs.from_gymnax`` divides that
 coordinate by a fixed scale instead of the bounds. This script chooses it once:
@@ -146,8 +146,8 @@ def main(argv=None):
                                                  "envs/brax_scales.json with --brax")
     ap.add_argument("--brax", nargs="+", default=None, metavar="NAME",
                     help="brax env names instead of gymnax ids")
-    ap.add_argument("--backend", default="positional")
-    ap.add_argument("--episode-length", type=int, default=200)
+    ap.add_argument("--backend", default="spring")
+    ap.add_argument("--episode-length", type=int, default=100)
     args = ap.parse_args(argv)
     if args.policies < 1:
         ap.error(f"--policies must be an integer >= 1, got {args.policies}")

@@ -17,7 +17,8 @@ What APRIL sees:
 * **Inputs.** Every brax observation is unbounded: each coordinate is divided
   by a fixed scale shipped in ``envs/brax_scales.json``, the 99th percentile
   of |obs| over every step of random policies θ ~ N(0, I) of the env's
-  default network (``benchmarks/gymnax_scales.py --brax NAME``), and clipped
+  default network (``benchmarks/gymnax_scales.py --brax NAME``, with the
+  default backend and episode length), and clipped
   to [-1, 1]; ``obs_scale=`` sets them by hand.
 * **Actions.** tanh of one output per actuator: brax's actions are in [-1, 1].
 * **Sensorimotor** (the low-dimensional summary): the scaled observation
@@ -62,12 +63,15 @@ __all__ = ["BACKENDS", "BraxEnv", "BraxOutcome", "BraxParams", "BraxState",
 BACKENDS = ("generalized", "positional", "spring", "mjx")
 """brax's physics pipelines."""
 
-DEFAULT_BACKEND = "positional"
-"""The default pipeline (measured fastest for inverted_pendulum on a 2-core CPU)."""
+DEFAULT_BACKEND = "spring"
+"""The default pipeline: the fastest on a 2-core CPU for inverted_pendulum
+(``benchmarks/brax_backends.py``: spring 117k env steps/s, generalized 64k,
+positional 43k; docs/ecosystem.md)."""
 
-DEFAULT_EPISODE_LENGTH = 200
-"""The default horizon in control steps (brax trains with 1000; 200 keeps a
-study on a CPU; measured in docs/ecosystem.md)."""
+DEFAULT_EPISODE_LENGTH = 100
+"""The default horizon in control steps, 2 s of simulated time (brax trains
+with 1000): APRIL's self-training rolls out 220 candidates × 11 trajectories
+per query and run, so on a CPU the episode length sets the study's cost."""
 
 SOLVED = {"inverted_pendulum": 0.95}
 """Solved return as a fraction of the episode length (gymnasium's
@@ -221,7 +225,9 @@ class BraxEnv(Environment[BraxState, BraxParams, BraxOutcome]):
         return self._result(new, params)
 
     def policy_input(self, obs: jax.Array, params: BraxParams) -> jax.Array:
-        return jnp.clip(obs / jnp.asarray(self.obs_half, jnp.float32), -1.0, 1.0)
+        half = jnp.reshape(jnp.asarray(self.obs_half, jnp.float32),
+                           (1,) * (jnp.ndim(obs) - 1) + (-1,))
+        return jnp.clip(obs / half, -1.0, 1.0)
 
     def action_from_output(self, output: jax.Array) -> jax.Array:
         return jnp.tanh(output)

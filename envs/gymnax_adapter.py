@@ -123,6 +123,12 @@ class GymnaxOutcome(NamedTuple):
     final_obs: jax.Array  # (obs_dim,) float32
 
 
+def _last_axis(values: tuple, like: jax.Array) -> jax.Array:
+    """``values`` as float32 shaped to broadcast along the last axis of ``like``
+    (explicitly: the tests run with rank promotion raising)."""
+    return jnp.reshape(jnp.asarray(values, jnp.float32), (1,) * (jnp.ndim(like) - 1) + (-1,))
+
+
 def _space_name(space) -> str:
     return type(space).__name__
 
@@ -250,8 +256,7 @@ class GymnaxEnv(Environment[GymnaxState, Any, GymnaxOutcome]):
 
     def policy_input(self, obs: jax.Array, params: Any) -> jax.Array:
         """The observation scaled to [-1, 1]: ``(obs - centre) / half``, clipped."""
-        centre = jnp.asarray(self.obs_centre, jnp.float32)
-        half = jnp.asarray(self.obs_half, jnp.float32)
+        centre, half = _last_axis(self.obs_centre, obs), _last_axis(self.obs_half, obs)
         return jnp.clip((obs - centre) / half, -1.0, 1.0)
 
     def action_from_output(self, output: jax.Array) -> jax.Array:
@@ -265,16 +270,14 @@ class GymnaxEnv(Environment[GymnaxState, Any, GymnaxOutcome]):
             return jnp.where(o < -1.0 / 3.0, 0.0, jnp.where(o > 1.0 / 3.0, 2.0, 1.0))
         if n:
             return jnp.argmax(output, axis=-1, keepdims=True).astype(jnp.float32)
-        low = jnp.asarray(self.action_low, jnp.float32)
-        high = jnp.asarray(self.action_high, jnp.float32)
+        low, high = _last_axis(self.action_low, output), _last_axis(self.action_high, output)
         return low + 0.5 * (jnp.tanh(output) + 1.0) * (high - low)
 
     def scaled_action(self, action: jax.Array) -> jax.Array:
         """The action scaled to [-1, 1] (its part of the sensorimotor vector)."""
         if self.discrete:
             return 2.0 * action / (self.discrete - 1) - 1.0
-        low = jnp.asarray(self.action_low, jnp.float32)
-        high = jnp.asarray(self.action_high, jnp.float32)
+        low, high = _last_axis(self.action_low, action), _last_axis(self.action_high, action)
         return jnp.clip(2.0 * (action - low) / (high - low) - 1.0, -1.0, 1.0)
 
     def sensorimotor(self, obs: jax.Array, action: jax.Array, params: Any) -> jax.Array:
