@@ -24,6 +24,12 @@ appending every answer to the JSON Lines ``--log`` and resuming from it;
                       [--seed S] [--budget B] [--expert person] [--no-figure]
     april replay FILE [--json OUT]
 
+``web`` serves the same session as a local page (:mod:`april_jax.web`): the two
+behaviours animated side by side in physical units, answered by buttons or keys.
+
+    april web --env ENV --log FILE [--iterations N] [--seed S] [--budget B]
+              [--host 127.0.0.1] [--port 0] [--open]
+
 ``demo`` rolls out a batch of random policies (theta ~ N(0, I), the paper's
 networks), prints a summary (what the emulated expert sees: the metric and the
 success rate, the best policy, the throughput) and, when matplotlib is
@@ -68,6 +74,17 @@ def _env_name(text):
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err).replace("envs.make: ", "")) from None
     return text
+
+
+def _port(text):
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"--port must be an integer in [0, 65535] (0: a free "
+                                         f"port), got {text!r}")
+    return value
 
 
 def _demo(args) -> int:
@@ -259,72 +276,101 @@ def _answers(n: int) -> str:
     return f"{n} answer" + ("" if n == 1 else "s")
 
 
+def _open_session(args, prog: str, live: dict):
+    """The session of ``april interactive`` / ``april web``: (session, iterations), or an exit code.
+
+    Seed, budget, iterations and the env's options default to the log's, so
+    the same command (or the other one) resumes the same session.
+    """
+    import envs
+    from april_jax import interactive as ia
+    from april_jax.es import ESConfig
+    from april_jax.loop import APRILConfig
+
+    log = args.log
+    header = None
+    if os.path.exists(log):
+        try:
+            header = ia.read_log(log).header
+        except ia.LogError as err:
+            print(f"{prog}: {err}", file=sys.stderr)
+            return 2
+    seed = args.seed if args.seed is not None else (header or {}).get("seed", 0)
+    budget = args.budget if args.budget is not None else (header or {}).get("budget", 200)
+    iterations = args.iterations if args.iterations is not None else (
+        (header or {}).get("capacity", 20))
+    logged = (header or {}).get("env_options", {})
+    if args.preference is not None and args.env != "cancer":
+        print(f"{prog}: --preference applies to cancer only (got --env "
+              f"{args.env})", file=sys.stderr)
+        return 2
+    options = dict(logged if header and header.get("env") == args.env else {})
+    if args.preference is not None:
+        options["preference"] = args.preference
+    swarm = {k: v for k, v in (("target", getattr(args, "target", None)),
+                               ("num_robots", getattr(args, "robots", None))) if v is not None}
+    if swarm and args.env != "swarm":
+        print(f"{prog}: --target and --robots apply to swarm only (got --env {args.env})",
+              file=sys.stderr)
+        return 2
+    options.update(swarm)
+    try:
+        env, params = envs.make(args.env, **options)
+    except ValueError as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 2
+    try:
+        config = APRILConfig(es=ESConfig(budget=budget))
+    except ValueError as err:
+        print(f"{prog}: --budget: {err}", file=sys.stderr)
+        return 2
+    _compile_cache()
+    print(f"{prog}: {args.env}, seed {seed}, log {log}"
+          + (" (resuming)" if header else "") + "; compiling ...", flush=True)
+    try:
+        session = ia.Session(env, params, log, seed=seed, iterations=iterations,
+                             config=config, notify=lambda m: print(m, flush=True))
+    except (ia.LogError, ValueError) as err:
+        print(f"{prog}: {err}", file=sys.stderr)
+        return 2
+    live["session"] = session
+    if session.mismatches:
+        print(f"warning: the rebuilt outcomes differ from the logged ones at iterations "
+              f"{session.mismatches[:10]} (another version or machine?)")
+    return session, iterations
+
+
+def _saved(log: str, live: dict) -> str:
+    # Count what the log holds: an interrupt can fall between an answer's
+    # record and the next query.
+    if "session" in live:
+        n = live["session"].done
+    else:
+        try:
+            from april_jax.interactive import read_log
+            n = len(read_log(log).answers)
+        except Exception:
+            n = 0
+    return _answers(n)
+
+
 def _interactive(args) -> int:
     """``april interactive``: exit 0 on completion, quit, end of input and Ctrl-C."""
     log = args.log
     live = {}
 
     def saved() -> str:
-        # Count what the log holds: an interrupt can fall between an answer's
-        # record and the next query.
-        if "session" in live:
-            n = live["session"].done
-        else:
-            try:
-                from april_jax.interactive import read_log
-                n = len(read_log(log).answers)
-            except Exception:
-                n = 0
-        return _answers(n)
+        return _saved(log, live)
 
     try:
-        import envs
         from april_jax import interactive as ia
-        from april_jax.es import ESConfig
-        from april_jax.loop import APRILConfig, BoltzmannExpert, EmulatedExpert, NoisyExpert
+        from april_jax.loop import BoltzmannExpert, EmulatedExpert, NoisyExpert
 
-        header = None
-        if os.path.exists(log):
-            try:
-                header = ia.read_log(log).header
-            except ia.LogError as err:
-                print(f"april interactive: {err}", file=sys.stderr)
-                return 2
-        seed = args.seed if args.seed is not None else (header or {}).get("seed", 0)
-        budget = args.budget if args.budget is not None else (header or {}).get("budget", 200)
-        iterations = args.iterations if args.iterations is not None else (
-            (header or {}).get("capacity", 20))
-        logged = (header or {}).get("env_options", {})
-        if args.preference is not None and args.env != "cancer":
-            print(f"april interactive: --preference applies to cancer only (got --env "
-                  f"{args.env})", file=sys.stderr)
-            return 2
-        options = dict(logged if header and header.get("env") == args.env else {})
-        if args.preference is not None:
-            options["preference"] = args.preference
-        try:
-            env, params = envs.make(args.env, **options)
-        except ValueError as err:
-            print(f"april interactive: {err}", file=sys.stderr)
-            return 2
-        try:
-            config = APRILConfig(es=ESConfig(budget=budget))
-        except ValueError as err:
-            print(f"april interactive: --budget: {err}", file=sys.stderr)
-            return 2
-        _compile_cache()
-        print(f"april interactive: {args.env}, seed {seed}, log {log}"
-              + (" (resuming)" if header else "") + "; compiling ...", flush=True)
-        try:
-            session = ia.Session(env, params, log, seed=seed, iterations=iterations,
-                                 config=config, notify=lambda m: print(m, flush=True))
-        except (ia.LogError, ValueError) as err:
-            print(f"april interactive: {err}", file=sys.stderr)
-            return 2
-        live["session"] = session
-        if session.mismatches:
-            print(f"warning: the rebuilt outcomes differ from the logged ones at iterations "
-                  f"{session.mismatches[:10]} (another version or machine?)")
+        opened = _open_session(args, "april interactive", live)
+        if isinstance(opened, int):
+            return opened
+        session, iterations = opened
+        env, params = session.env, session.params
         kind, value = args.expert
         if kind == "person":
             png = None if args.no_figure else os.path.splitext(log)[0] + ".png"
@@ -353,6 +399,44 @@ def _interactive(args) -> int:
         return 0
     except KeyboardInterrupt:
         print(f"\ninterrupted: {saved()} saved in {log}; run the same command to "
+              f"resume")
+        return 0
+
+
+def _web(args) -> int:
+    """``april web``: the session of ``april interactive`` served as a local page."""
+    log = args.log
+    live = {}
+    try:
+        try:
+            from april_jax import web
+        except ImportError as err:
+            print(f"april web: needs the [web] extra (pip install 'april-jax[web]'): {err}",
+                  file=sys.stderr)
+            return 2
+        opened = _open_session(args, "april web", live)
+        if isinstance(opened, int):
+            return opened
+        session, iterations = opened
+        page = web.WebSession(session, iterations, notify=lambda m: print(m, flush=True))
+        if args.host not in ("127.0.0.1", "localhost", "::1"):
+            print(f"april web: warning: --host {args.host} lets other machines reach the page "
+                  f"(they still need its token)", flush=True)
+        print(f"{_answers(session.done)} in the log; {max(iterations - session.done, 0)} to "
+              f"ask; Ctrl-C or the page's Stop ends (every answer is saved as it is given)",
+              flush=True)
+        try:
+            status = web.serve(page, host=args.host, port=args.port, open_browser=args.open,
+                               announce=lambda url: print(f"april web: open {url}", flush=True))
+        except ValueError as err:
+            print(f"april web: {err}", file=sys.stderr)
+            return 2
+        if status != "done":
+            print(f"stopped: {_saved(log, live)} saved in {log}; run the same command to "
+                  f"resume")
+        return 0
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {_saved(log, live)} saved in {log}; run the same command to "
               f"resume")
         return 0
 
@@ -445,6 +529,33 @@ def main(argv: list[str] | None = None) -> int:
     inter.add_argument("--no-figure", action="store_true",
                        help="no PNG of each query next to the log")
 
+    wb = sub.add_parser("web", help="the interactive session as a local web page: the two "
+                                    "behaviours animated side by side")
+    wb.add_argument("--env", required=True, type=_env_name,
+                    help="mountain_car, cancer, swarm, gymnax:NAME or brax:NAME (any env "
+                         "of the contract; those without a view of their own get the generic one)")
+    wb.add_argument("--log", required=True, help="JSON Lines log (as april interactive's); "
+                                                 "resumed if it exists")
+    wb.add_argument("--iterations", type=_positive_int("--iterations"), default=None,
+                    help="answers the log should hold at the end (default 20, or the log's)")
+    wb.add_argument("--seed", type=_int_at_least("--seed", 0), default=None,
+                    help="the run's seed (default 0, or the log's)")
+    wb.add_argument("--budget", type=_positive_int("--budget"), default=None,
+                    help="self-training evaluations per query (default 200, or the log's)")
+    wb.add_argument("--preference", default=None, choices=list(envs.CANCER_PREFERENCES),
+                    help="cancer: the emulated expert's rule, logged with the session "
+                         "(default final_sum, or the log's)")
+    wb.add_argument("--target", default=None, choices=list(envs.SWARM_TARGETS),
+                    help="swarm: the emulated expert's collective criterion (default "
+                         "aggregation, or the log's)")
+    wb.add_argument("--robots", type=_int_at_least("--robots", 2), default=None,
+                    help="swarm: number of robots (default 8, or the log's)")
+    wb.add_argument("--host", default="127.0.0.1",
+                    help="address to listen on (default 127.0.0.1: this machine only)")
+    wb.add_argument("--port", type=_port, default=0,
+                    help="port to listen on, 0-65535 (default 0: a free one)")
+    wb.add_argument("--open", action="store_true", help="open the page in the browser")
+
     rp = sub.add_parser("replay", help="rebuild the archive and utility of a session log")
     rp.add_argument("log")
     rp.add_argument("--json", default=None, help="also write the summary as JSON here")
@@ -456,6 +567,8 @@ def main(argv: list[str] | None = None) -> int:
         return _interactive(args)
     if args.command == "replay":
         return _replay(args)
+    if args.command == "web":
+        return _web(args)
     if args.command == "demo":
         return _demo(args)
     if args.command == "run":

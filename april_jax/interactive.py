@@ -37,7 +37,6 @@ says so. A bad line anywhere else is an error (later answers depend on it).
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import datetime
 import hashlib
@@ -695,14 +694,19 @@ class Session:
         ``progress(done, total)``, if given, is called from JAX's host-callback
         thread after each batched fitness evaluation of self-training: once
         for the start points, then once per generation (``total`` = 1 +
-        generations). The search is one compiled program with or without a
-        listener (its host callback then does nothing), so a terminal session
-        and the web page propose the same candidates.
+        generations). The reporting search is another compiled program:
+        JAX's persistent compilation cache keys it by the callback's address,
+        which changes from process to process, so a new process compiles it
+        again; without ``progress`` the plain, cacheable one runs, as before.
+        The callback only reads the fitness values; ``tests/test_web.py``
+        checks that both give the same log, bit for bit.
         """
-        total = _fitness_calls(self.method)
-        with _listening(progress, total) if progress else contextlib.nullcontext():
-            theta, chain, _ = jax.block_until_ready(
-                _propose(self._reporting, self.state, self.params))
+        if progress is None:
+            theta, chain, _ = _propose(self.method, self.state, self.params)
+        else:
+            with _listening(progress, _fitness_calls(self.method)):
+                theta, chain, _ = jax.block_until_ready(
+                    _propose(self._reporting, self.state, self.params))
         demo, shown = self._demo(np.asarray(theta), self.done + 1)
         return Query(iteration=self.done + 1, total=self.capacity, new=shown, best=self.best,
                      chain=int(chain), key=self.state.key[0], env=self.env, params=self.params,
