@@ -15,8 +15,9 @@ the iteration is jitted once per (method, dimension).
     python benchmarks/fig1_artificial.py                       # the full study
     python benchmarks/fig1_artificial.py --dims 10 --runs 11 --iterations 30
 
-Writes ``OUT/results.csv`` (tidy: ``method,dim,run,iteration,value``, iteration
-= comparisons made so far, from 1) and ``OUT/fig1.png`` (one panel per
+Writes ``OUT/results.csv`` (tidy: ``method,dim,run,iteration,value,rescaled``,
+iteration = comparisons made so far, from 1; rescaled = the value rescaled by
+the run's pool range), ``OUT/timing.json`` (each part's seconds) and ``OUT/fig1.png`` (one panel per
 dimension, mean with a band from the 25th to the 75th percentile), prints a
 summary table and the wall time.
 """
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import json
 import os
 import sys
@@ -44,6 +46,9 @@ import numpy as np  # noqa: E402
 from april_jax import archive as A  # noqa: E402
 from april_jax import criteria  # noqa: E402
 from april_jax import version_space as V  # noqa: E402
+from april_jax import report  # noqa: E402
+
+import tables  # noqa: E402  (benchmarks/tables.py: the tables, generated from results.csv)
 
 METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
 POOL_SIZE = 1000
@@ -201,12 +206,12 @@ def _progress(total):
 
 
 def write_csv(path, rows):
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["method", "dim", "run", "iteration", "value"])
-        w.writerows(rows)
-    os.replace(tmp, path)
+    """The tidy rows (header :data:`tables.FIG1_COLUMNS`), atomically (fsynced)."""
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(tables.FIG1_COLUMNS)
+    w.writerows(rows)
+    report.write_text_atomic(path, buf.getvalue())
 
 
 def plot(path, results, dims, methods):
@@ -241,37 +246,6 @@ def plot(path, results, dims, methods):
 def _rescaled(results, method, dim):
     v, (lo, hi) = results[(method, dim)]
     return (v - lo[:, None]) / (hi - lo)[:, None]
-
-
-def print_claims(results, dims, methods, iterations):
-    """The paper's three readings of Fig. 1, as paired differences (same runs:
-    the same w*, pool and first point for every method) of the rescaled values,
-    mean ± standard error over the runs, after n comparisons."""
-    if not set(METHODS) <= set(methods):
-        return
-    early = min(10, iterations)
-    marks = sorted({early, min(30, iterations), iterations})
-
-    def diff(a, b, n):
-        d = _rescaled(results, a, dim)[:, n - 1] - _rescaled(results, b, dim)[:, n - 1]
-        se = d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0
-        return f"{d.mean():+.3f} ± {se:.3f}"
-
-    print("\nThe paper's claims, as paired differences of the rescaled values (mean ± s.e. over runs):")
-    print("  AEUS − eEUS near 0 at every d (AEUS approximates EUS), AEUS degrading gracefully with d;")
-    print("  AEUS − Random shrinking as d grows (Random catches up);")
-    print("  Max-Coord − AEUS near or above 0 early at small d, and falling as d grows.\n")
-    cols = ([f"AEUS n={n}" for n in marks] + [f"AEUS − eEUS n={n}" for n in marks]
-            + [f"AEUS − Random n={n}" for n in marks] + [f"Max-Coord − AEUS n={n}" for n in (min(5, iterations), early, iterations)])
-    print("| d | " + " | ".join(cols) + " |")
-    print("|---|" + "---:|" * len(cols))
-    for dim in dims:
-        aeus = _rescaled(results, "AEUS", dim)
-        cells = [f"{aeus[:, n - 1].mean():.3f}" for n in marks]
-        cells += [diff("AEUS", "eEUS", n) for n in marks]
-        cells += [diff("AEUS", "Random", n) for n in marks]
-        cells += [diff("Max-Coord", "AEUS", n) for n in (min(5, iterations), early, iterations)]
-        print(f"| {dim} | " + " | ".join(cells) + " |")
 
 
 def main(argv=None):
@@ -331,28 +305,31 @@ def main(argv=None):
 
     rows = []
     for (method, dim), (v, _) in results.items():
+        r = _rescaled(results, method, dim)
         for run in range(v.shape[0]):
             for it in range(v.shape[1]):
-                rows.append((method, dim, run, it + 1, f"{v[run, it]:.6g}"))
+                rows.append((method, dim, run, it + 1, f"{v[run, it]:.6g}", f"{r[run, it]:.6g}"))
     write_csv(os.path.join(args.out, "results.csv"), rows)
+    report.write_text_atomic(os.path.join(args.out, "timing.json"), json.dumps(
+        {"parts": [[m, d, round(timing[(m, d)], 1)] for (m, d) in results], "wall_s": round(wall, 1),
+         "devices": len(jax.devices()), "cpus": os.cpu_count()}, indent=1) + "\n")
     try:
         plot(os.path.join(args.out, "fig1.png"), results, args.dims, args.methods)
         wrote_png = True
     except ImportError:
         wrote_png = False
 
-    marks = sorted({m for m in (5, 10, 20, 50, 100) if m <= args.iterations} | {args.iterations})
+    # The tables are read back from the files just written (as the docs' generated blocks are).
+    written = tables.load_fig1(args.out)
     print(f"\nFig. 1 reproduction: pool {args.pool}, {args.runs} runs, {args.iterations} comparisons, seed {args.seed}")
     print("mean of (⟨u_best, w*⟩ − pool min) / (pool max − pool min), ± standard error, after n comparisons\n")
-    print("| d | method | " + " | ".join(f"n={m}" for m in marks) + " | time (s) |")
-    print("|---|---|" + "---:|" * len(marks) + "---:|")
-    for dim in args.dims:
-        for method in args.methods:
-            r = _rescaled(results, method, dim)
-            cells = [f"{r[:, m - 1].mean():.3f} ± {r[:, m - 1].std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else 0:.3f}"
-                     for m in marks]
-            print(f"| {dim} | {method} | " + " | ".join(cells) + f" | {timing[(method, dim)]:.1f} |")
-    print_claims(results, args.dims, args.methods, args.iterations)
+    print(tables.fig1_summary_table(written))
+    if set(args.methods) == set(METHODS):
+        print("\nThe paper's claims, as paired differences of the rescaled values (mean ± s.e. over runs):")
+        print("  AEUS − eEUS near 0 at every d (AEUS approximates EUS), AEUS degrading gracefully with d;")
+        print("  AEUS − Random shrinking as d grows (Random catches up);")
+        print("  Max-Coord − AEUS near or above 0 early at small d, and falling as d grows.\n")
+        print(tables.fig1_claims_table(written))
     print(f"\nwall time {wall:.1f} s on {len(jax.devices())} {jax.devices()[0].platform} device(s) "
           f"({os.cpu_count()} CPUs); the parts' own times (the time column, from the run that computed "
           f"each) add up to {sum(timing.values()):.1f} s")

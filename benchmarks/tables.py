@@ -13,7 +13,10 @@
 with the table those arguments give, so a table in the docs cannot drift
 from its data (docs/tables.md). The task of a curve is read from its setting:
 a noise level or ``cancer …`` is cancer, ``mountain_car …`` mountain car,
-``aggregation`` / ``dispersion`` the swarm.
+``aggregation`` / ``dispersion`` the swarm. A Fig. 1 folder
+(benchmarks/fig1_artificial.py; its CSV's header is :data:`FIG1_COLUMNS`)
+gives its summary table (``--queries`` are the comparison counts), or with
+``--claims`` the table of the paper's three readings.
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ import numpy as np
 
 from april_jax import report
 
-__all__ = ["Block", "UpdateResult", "add_table_arguments", "blocks", "load", "markdown",
+__all__ = ["Block", "FIG1_COLUMNS", "Fig1", "UpdateResult", "add_table_arguments", "blocks",
+           "fig1_claims_table", "fig1_summary_table", "load", "load_fig1", "markdown",
            "swarm_table", "task_of", "update"]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -122,6 +126,140 @@ def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None =
     return "\n\n".join(out)
 
 
+# --------------------------------------------------------------------------- #
+# Fig. 1 (benchmarks/fig1_artificial.py): its own tidy format.
+# --------------------------------------------------------------------------- #
+
+#: The header of Fig. 1's ``results.csv``: ``value`` is ⟨u_best, w*⟩ after
+#: ``iteration`` comparisons, ``rescaled`` the same rescaled by the run's pool
+#: range, (value − min) / (max − min) over the pool.
+FIG1_COLUMNS = ("method", "dim", "run", "iteration", "value", "rescaled")
+
+FIG1_METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
+
+
+class Fig1(NamedTuple):
+    """Fig. 1's results: ``rescaled[(method, dim)]`` is ``(runs, iterations)``;
+    ``seconds[(method, dim)]`` the part's own time (``timing.json``), or None."""
+    rescaled: dict
+    seconds: dict | None
+
+
+def load_fig1(path: str) -> Fig1:
+    """Fig. 1's results folder (``results.csv`` and, when present, ``timing.json``)."""
+    import csv
+    import json
+    folder = path if os.path.isdir(path) else os.path.dirname(path)
+    csv_path = os.path.join(folder, "results.csv") if os.path.isdir(path) else path
+    if not os.path.isfile(csv_path):
+        raise SystemExit(f"tables: no Fig. 1 results at {csv_path}")
+    cells: dict = {}
+    with open(csv_path, newline="", encoding="utf-8") as f:
+        reader = csv.reader(f)
+        header = tuple(next(reader))
+        if header != FIG1_COLUMNS:
+            raise ValueError(f"tables: {csv_path} is not Fig. 1's results (header {header}, "
+                             f"expected {FIG1_COLUMNS})")
+        for method, dim, run, it, _, rescaled in reader:
+            part = cells.setdefault((method, int(dim)), {})
+            if (int(run), int(it)) in part:
+                raise ValueError(f"tables: {csv_path}: {method} d={dim} run {run} iteration {it} "
+                                 f"appears twice")
+            part[(int(run), int(it))] = float(rescaled)
+    rescaled = {}
+    for key, c in cells.items():
+        runs = 1 + max(r for r, _ in c)
+        its = max(i for _, i in c)
+        if len(c) != runs * its:
+            raise ValueError(f"tables: {csv_path}: {key} has {len(c)} rows, not runs × iterations "
+                             f"= {runs} × {its}")
+        v = np.empty((runs, its))
+        for (r, i), x in c.items():
+            v[r, i - 1] = x
+        rescaled[key] = v
+    seconds = None
+    timing = os.path.join(folder, "timing.json")
+    if os.path.isfile(timing):
+        with open(timing, encoding="utf-8") as f:
+            seconds = {(m, int(d)): float(t) for m, d, t in json.load(f)["parts"]}
+    return Fig1(rescaled, seconds)
+
+
+def _mean_se(x: np.ndarray) -> tuple[float, float]:
+    se = x.std(ddof=1) / math.sqrt(len(x)) if len(x) > 1 else 0.0
+    return float(x.mean()), float(se)
+
+
+def _fig1_order(fig1: Fig1):
+    dims = sorted({d for _, d in fig1.rescaled})
+    methods = [m for m in FIG1_METHODS if any(k[0] == m for k in fig1.rescaled)]
+    return dims, methods
+
+
+def fig1_summary_table(fig1: Fig1, marks: Sequence[int] | None = None) -> str:
+    """Mean ± standard error of the rescaled value after n comparisons, per
+    dimension and method, and each part's time when ``timing.json`` has it."""
+    dims, methods = _fig1_order(fig1)
+    its = min(v.shape[1] for v in fig1.rescaled.values())
+    marks = list(marks) if marks else sorted({m for m in (5, 10, 20, 50, 100) if m <= its} | {its})
+    bad = [n for n in marks if not 1 <= n <= its]
+    if bad:
+        raise ValueError(f"tables: comparisons {bad} outside 1..{its}")
+    timed = fig1.seconds is not None
+    lines = ["| d | method | " + " | ".join(f"n={n}" for n in marks) + (" | time (s) |" if timed else " |"),
+             "|---|---|" + "---:|" * len(marks) + ("---:|" if timed else "")]
+    for d in dims:
+        for m in methods:
+            if (m, d) not in fig1.rescaled:
+                continue
+            v = fig1.rescaled[(m, d)]
+            cells = ["{:.3f} ± {:.3f}".format(*_mean_se(v[:, n - 1])) for n in marks]
+            if timed:
+                cells.append(f"{fig1.seconds[(m, d)]:.1f}")
+            lines.append(f"| {d} | {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def fig1_claims_table(fig1: Fig1) -> str:
+    """The paper's three readings of Fig. 1 as paired differences (every method
+    sees the same w*, pool and first point in a run) of the rescaled values,
+    mean ± standard error over the runs. Needs all four methods."""
+    dims, methods = _fig1_order(fig1)
+    if set(methods) != set(FIG1_METHODS):
+        raise ValueError(f"tables: the claims table needs {FIG1_METHODS}, the results have {methods}")
+    its = min(v.shape[1] for v in fig1.rescaled.values())
+    early = min(10, its)
+    marks = sorted({early, min(30, its), its})
+    coord = (min(5, its), early, its)
+
+    def diff(a, b, d, n):
+        x = fig1.rescaled[(a, d)][:, n - 1] - fig1.rescaled[(b, d)][:, n - 1]
+        mean, se = _mean_se(x)
+        return f"{_signed_plus(mean)} ± {se:.3f}"
+
+    cols = ([f"AEUS n={n}" for n in (early, its)] + [f"AEUS − eEUS n={n}" for n in marks]
+            + [f"AEUS − Random n={n}" for n in marks] + [f"Max-Coord − AEUS n={n}" for n in coord])
+    lines = ["| d | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    for d in dims:
+        aeus = fig1.rescaled[("AEUS", d)]
+        cells = [f"{aeus[:, n - 1].mean():.3f}" for n in (early, its)]
+        cells += [diff("AEUS", "eEUS", d, n) for n in marks]
+        cells += [diff("AEUS", "Random", d, n) for n in marks]
+        cells += [diff("Max-Coord", "AEUS", d, n) for n in coord]
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _signed_plus(x: float) -> str:
+    return f"{x:+.3f}".replace("-", "\u2212")
+
+
+def _is_fig1(path: str) -> bool:
+    csv_path = os.path.join(path, "results.csv") if os.path.isdir(path) else path
+    with open(csv_path, encoding="utf-8") as f:
+        return f.readline().strip().split(",")[:3] == ["method", "dim", "run"]
+
+
 def add_table_arguments(ap: argparse.ArgumentParser) -> None:
     """The options that pick a table: ``--settings``, ``--methods``, ``--queries``."""
     ap.add_argument("--settings", nargs="+", help="keep these settings (e.g. 0 0.1, mountain_car)")
@@ -175,11 +313,16 @@ def _block_table(args: str, root: str) -> str:
     ap = argparse.ArgumentParser(prog="block", add_help=False, exit_on_error=False)
     ap.add_argument("results")
     add_table_arguments(ap)
+    ap.add_argument("--claims", action="store_true")  # Fig. 1: the paired-differences table
     try:
         a = ap.parse_args(shlex.split(args))
     except (argparse.ArgumentError, SystemExit) as err:
         raise ValueError(f"tables: bad block arguments {args!r}: {err}") from None
     path = os.path.join(root, a.results)
+    if _is_fig1(path):
+        if a.claims:
+            return fig1_claims_table(load_fig1(path))
+        return fig1_summary_table(load_fig1(path), a.queries)
     return markdown(load(path), settings=a.settings, methods=a.methods, queries=a.queries)
 
 

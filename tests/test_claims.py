@@ -258,3 +258,79 @@ def test_command_line(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "cancer is stale" in out and "cancer regenerated" in out and "cancer up to date" in out
     assert "gone skipped" in out and "no block named nosuch" in out
+
+
+# --------------------------------------------------------------------------- #
+# Fig. 1's tables (its own tidy format: method, dim, run, iteration, value, rescaled)
+# --------------------------------------------------------------------------- #
+
+FIG1_METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
+
+
+def _fig1_rows(md):
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    assert set(lines[1]) <= set("|-:"), lines[1]
+    cells = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in lines]
+    return cells[0], cells[2:]
+
+
+def _fig1_synthetic(folder, runs=4, iters=12, dims=(3, 7)):
+    os.makedirs(folder, exist_ok=True)
+    rng = random.Random(7)
+    data = {}
+    with open(os.path.join(folder, "results.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "dim", "run", "iteration", "value", "rescaled"])
+        for d in dims:
+            for m in FIG1_METHODS:
+                rows = [[round(rng.random(), 6) for _ in range(iters)] for _ in range(runs)]
+                data[(m, d)] = rows
+                for r in range(runs):
+                    for i in range(iters):
+                        w.writerow([m, d, r, i + 1, 0.5, rows[r][i]])
+    with open(os.path.join(folder, "timing.json"), "w") as f:
+        f.write('{"parts": [' + ", ".join(f'["{m}", {d}, {10 * d + k}.5]' for d in dims
+                                         for k, m in enumerate(FIG1_METHODS)) + "]}")
+    return data
+
+
+def test_fig1_tables_match_plain_python(tmp_path):
+    data = _fig1_synthetic(str(tmp_path / "fig1"))
+    fig1 = tables.load_fig1(str(tmp_path / "fig1"))
+    head, body = _fig1_rows(tables.fig1_summary_table(fig1, [1, 5, 12]))
+    assert head == ["d", "method", "n=1", "n=5", "n=12", "time (s)"]
+    assert [(int(c[0]), c[1]) for c in body] == [(d, m) for d in (3, 7) for m in FIG1_METHODS]
+    for cells in body:
+        d, m = int(cells[0]), cells[1]
+        assert cells[-1] == f"{10 * d + FIG1_METHODS.index(m)}.5"
+        for n, cell in zip((1, 5, 12), cells[2:5]):
+            col = [data[(m, d)][r][n - 1] for r in range(4)]
+            mean, se = statistics.fmean(col), statistics.stdev(col) / math.sqrt(4)
+            assert cell == f"{mean:.3f} ± {se:.3f}", (cell, mean, se)
+    head, body = _fig1_rows(tables.fig1_claims_table(fig1))
+    assert head[:3] == ["d", "AEUS n=10", "AEUS n=12"] and "AEUS − eEUS n=10" in head
+    for cells in body:
+        d = int(cells[0])
+        row = dict(zip(head, cells))
+        diff = [data[("AEUS", d)][r][9] - data[("eEUS", d)][r][9] for r in range(4)]
+        mean, se = statistics.fmean(diff), statistics.stdev(diff) / math.sqrt(4)
+        assert row["AEUS − eEUS n=10"] == f"{mean:+.3f} ± {se:.3f}".replace("-", "\u2212")
+        diff = [data[("Max-Coord", d)][r][4] - data[("AEUS", d)][r][4] for r in range(4)]
+        mean, se = statistics.fmean(diff), statistics.stdev(diff) / math.sqrt(4)
+        assert row["Max-Coord − AEUS n=5"] == f"{mean:+.3f} ± {se:.3f}".replace("-", "\u2212")
+
+
+def test_fig1_blocks_and_bad_files(tmp_path):
+    _fig1_synthetic(str(tmp_path / "fig1"))
+    page = tmp_path / "page.md"
+    page.write_text("<!-- begin: a | fig1 --queries 5 12 -->\nold\n<!-- end: a -->\n"
+                    "<!-- begin: b | fig1 --claims -->\nold\n<!-- end: b -->\n", encoding="utf-8")
+    r = tables.update(str(page), root=str(tmp_path))
+    assert r.changed == ["a", "b"]
+    text = page.read_text(encoding="utf-8")
+    assert "| d | method | n=5 | n=12 | time (s) |" in text and "AEUS − Random n=12" in text
+    assert tables.update(str(page), check=True, root=str(tmp_path)).changed == []
+    with open(tmp_path / "fig1" / "results.csv", "a") as f:
+        f.write("AEUS,3,0,1,0.5,0.5\n")  # a duplicate row
+    with pytest.raises(ValueError, match="appears twice"):
+        tables.load_fig1(str(tmp_path / "fig1"))

@@ -5,6 +5,7 @@ the archive's solution) drive the same study."""
 from __future__ import annotations
 
 import csv
+import json
 import importlib.util
 import os
 
@@ -36,7 +37,12 @@ def test_fig1_csv_resume_and_solvers(tmp_path, capsys):
     argv = ["--dims", "4", "--runs", "3", "--iterations", "6", "--out", out]
     fig1.main(argv)
     rows = _rows(os.path.join(out, "results.csv"))
-    assert list(rows[0]) == ["method", "dim", "run", "iteration", "value"]
+    assert list(rows[0]) == ["method", "dim", "run", "iteration", "value", "rescaled"]
+    rescaled = np.array([float(r["rescaled"]) for r in rows])
+    assert np.all((rescaled >= 0) & (rescaled <= 1))  # (v − pool min) / (pool max − pool min)
+    with open(os.path.join(out, "timing.json")) as f:
+        parts = json.load(f)["parts"]
+    assert sorted((m, d) for m, d, _ in parts) == sorted((m, 4) for m in fig1.METHODS)
     assert len(rows) == 4 * 3 * 6
     assert {r["method"] for r in rows} == set(fig1.METHODS)
     assert sorted({int(r["iteration"]) for r in rows}) == list(range(1, 7))
