@@ -34,6 +34,10 @@ What APRIL sees (issue 19):
   (a discrete action a as 2a / (n − 1) − 1, a box action as tanh(o)).
 * **Outcome.** The return, the length, whether gymnax terminated it, the
   final observation.
+* **Randomness.** ``stochastic`` is true: gymnax's resets draw the start
+  state from the key (every classic-control task does), so APRIL rolls each
+  self-training candidate out K = 11 times and records the mean over 100
+  evaluation rollouts (SPEC §3, §5).
 * **Expert.** ``prefers``: the higher return (an expert who knows the task).
   The rewards never reach APRIL, only the expert.
 * **Metric.** ``metric`` is the negated return (lower is better, as for every
