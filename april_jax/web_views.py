@@ -199,7 +199,7 @@ def view(env, params, policy, shown) -> dict:
         out.update(kind="swarm",
                    time={"label": "time", "unit": "s", "values": _round(steps * dt)},
                    series=[_series("spread (mean distance to the centroid)", "", spread, 0.0)],
-                   robots=[[_round(p, 4) for p in frame] for frame in pos],
+                   robots=[[_round(p) for p in frame] for frame in pos],
                    radius=float(env.radius), extent=extent)
     else:
         learner = out["learner"]

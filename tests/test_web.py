@@ -270,6 +270,35 @@ def test_mountain_car_view_shows_the_car_on_its_hill(tmp_path):
     assert v["hill"]["goal"] == pytest.approx(hi) and len(v["hill"]["x"]) == len(v["hill"]["y"])
 
 
+def test_swarm_view_shows_the_robots_where_the_physics_put_them():
+    import jax
+    from april_jax.policy import MLPPolicy
+    from april_jax.rollout import rollout
+
+    env, params = envs.make("swarm", num_robots=3)
+    params = dataclasses.replace(params, horizon=6)
+    policy = MLPPolicy.for_env(env)
+    theta, key = policy.init(jax.random.key(1)), jax.random.key(2)
+    traj = rollout(env, policy, theta[None], key, params)
+    shown = ia.Shown(1, np.asarray(theta), {}, None, np.asarray(traj.sensorimotor[0, 0]),
+                     np.asarray(traj.valid[0, 0]), key)
+    v = web_views.view(env, params, policy, shown)
+    tr = web_views.trace(env, policy, theta, key, params)
+    np.testing.assert_allclose(tr.sensorimotor.reshape(-1, env.sensorimotor_dim),
+                               shown.sm, atol=1e-6)
+    assert v["kind"] == "swarm" and v["frames"] == params.horizon + 1
+    robots = np.array(v["robots"], float)  # (frames, N, 2)
+    np.testing.assert_allclose(robots[0], env.start_positions(jax.random.key(env.layout_seed)),
+                               atol=1e-4)
+    end = robots[-1]
+    assert np.linalg.norm(end - end.mean(0), axis=-1).mean() == pytest.approx(
+        float(traj.outcome.spread[0, 0]), abs=1e-4)
+    assert v["time"]["values"][-1] == pytest.approx(params.horizon * env.timestep)
+    spread = np.array(v["series"][0]["values"], float)
+    assert spread[-1] == pytest.approx(float(traj.outcome.spread[0, 0]), abs=1e-4)
+    assert len(v["thumb"]) == 3  # one trail per robot
+
+
 @dataclasses.dataclass(frozen=True)
 class ReachWithView(Reach):
     """Reach supplying its own view: named physical quantities of a state."""
