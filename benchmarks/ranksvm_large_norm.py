@@ -10,6 +10,13 @@ F*. Printed per (t, D): solves that report ``converged`` out of the seeds, the
 largest relative objective error |F − F*| / F* among all solves and among the
 converged ones, and whether any ``converged`` solve is off by more than the
 tolerance (it must never be: the record is honest either way).
+
+Then, for contrast, the cold behaviour-like problems of
+``benchmarks/throughput_ranksvm.py`` (t = 40, D = 200, ``--cold`` of them):
+how many FISTA alone (``finish_rounds=0``) and FISTA with the finish
+(default) converge, and whether the two give identical solutions — when
+FISTA converges on every problem the finish never runs, and the cold
+speed figure measured before it existed stands.
 """
 
 import argparse
@@ -40,9 +47,12 @@ def f_star(rows: np.ndarray) -> float:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--cold", type=int, default=1000, help="behaviour-like cold problems (0 to skip)")
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error(f"--seeds must be an integer >= 1, got {args.seeds}")
+    if args.cold < 0:
+        ap.error(f"--cold must be an integer >= 0, got {args.cold}")
     tol = ranksvm.DEFAULT_TOL
     print(f"ranksvm.solve on N(0, 9) rows, C = {C:g}, tol = {tol:g}, {args.seeds} seeds per (t, D)")
     print(f"{'t':>4} {'D':>4} | {'f32 conv':>8} {'f32 max err':>11} {'conv err':>9} | "
@@ -69,7 +79,27 @@ def main(argv=None) -> int:
                          f"{(f'{worst_conv:.1e}' if n_conv else '—'):>9}")
         print(f"{t:>4} {d:>4} | {cells[0]} | {cells[1]}")
     print(f"converged solves off by more than 2·tol: {dishonest}")
+    if args.cold:
+        cold_problems(args.cold)
     return 1 if dishonest else 0
+
+
+def cold_problems(n: int) -> None:
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import throughput_ranksvm
+    diffs = jnp.asarray(throughput_ranksvm.make_problems(np.random.default_rng(0), n, 40, 200, 41))
+    mask = jnp.ones(diffs.shape[:2], bool)
+    sols = {}
+    for rounds in (0, ranksvm.SolverConfig().finish_rounds):
+        cfg = ranksvm.SolverConfig(finish_rounds=rounds)
+        sols[rounds] = jax.jit(jax.vmap(lambda d, m: ranksvm.solve(d, m, C, config=cfg)))(diffs, mask)
+    print(f"\ncold behaviour-like problems (throughput_ranksvm.py's, t = 40, D = 200), {n} of them:")
+    for rounds, sol in sols.items():
+        print(f"  finish_rounds = {rounds}: {int(sol.converged.sum())}/{n} converged, "
+              f"largest FISTA iterations {int(sol.iterations.max())}")
+    a, b = sols.values()
+    same = all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b) if x is not None)
+    print(f"  identical solutions with and without the finish: {same}")
 
 
 if __name__ == "__main__":
