@@ -195,6 +195,23 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
                             ranking.objective))
 
 
+def utility_best(ranking: Ranking) -> jax.Array:
+    """() int32: the stored vector of highest learned utility ``⟨w, u_i⟩``.
+
+    ``w = rowsᵀ α`` is the archive's own RankSVM solution, so the soft margin
+    can outvote a single answer that contradicts the others (issue 20's
+    ``APRILConfig(best="utility")``). The current best is kept when it ties
+    the maximum (no churn while ``w = 0``, e.g. before the first constraint);
+    −1 while the ranking is empty.
+    """
+    _check_unbatched(ranking, "utility_best")
+    w = ranking.alpha @ ranking.rows()
+    score = jnp.where(jnp.arange(ranking.capacity) < ranking.count, ranking.u @ w, -jnp.inf)
+    top = jnp.argmax(score).astype(jnp.int32)
+    keep = (ranking.best >= 0) & (score[jnp.maximum(ranking.best, 0)] >= score[top])
+    return jnp.where(ranking.count > 0, jnp.where(keep, ranking.best, top), -1).astype(jnp.int32)
+
+
 @pytree_dataclass
 class Archive:
     """The state of one APRIL run (SPEC §1).
@@ -281,4 +298,4 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
 
 
 __all__ = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking",
-           "with_terminal"]
+           "utility_best", "with_terminal"]

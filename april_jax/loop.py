@@ -64,11 +64,16 @@ __all__ = [
     "NoisyExpert",
     "BoltzmannExpert",
     "Proposal",
+    "BEST_RULES",
     "CRITERIA",
 ]
 
 CRITERIA = ("aeus", "utility")
 """Self-training criteria: AEUS (the paper) or the plain utility J_t (PPL, the ablation)."""
+
+BEST_RULES = ("last_winner", "utility")
+"""Which demonstration is the best (``APRILConfig.best``): the last one the expert
+preferred (the paper, SPEC §1), or the archived one of highest learned utility."""
 
 
 def _positive(name, value, where):
@@ -216,6 +221,12 @@ class APRILConfig:
       common_random_numbers: the candidates of one self-training call share
         their K trajectory keys (the same deaths and noise for every
         candidate of a fitness call); off by default.
+      best: which demonstration is the best, compared with each new one and
+        the start of self-training: ``"last_winner"`` (the paper: a
+        demonstration the expert prefers becomes the best) or ``"utility"``
+        (after every answer, the archived demonstration of highest learned
+        utility ⟨w, u⟩, :func:`april_jax.archive.utility_best`, so the
+        RankSVM's soft margin can outvote a single wrong answer).
       optimizer: ``"es"`` (the (1+λ)-ES of ``es``, SPEC §4) or ``"cmaes"``
         (SPEC §4's ablation: CMA-ES with its default λ and σ0 = ``es.sigma0``,
         started at the best demonstration's θ, ``es.budget // λ``
@@ -240,6 +251,7 @@ class APRILConfig:
     terminal_cluster: bool = False
     common_random_numbers: bool = False
     optimizer: str = "es"
+    best: str = "last_winner"
 
     def __post_init__(self):
         where = "APRILConfig"
@@ -259,6 +271,8 @@ class APRILConfig:
         for name in ("terminal_cluster", "common_random_numbers"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{where}: {name} must be a bool, got {getattr(self, name)!r}")
+        if self.best not in BEST_RULES:
+            raise ValueError(f"{where}: best must be one of {BEST_RULES}, got {self.best!r}")
         if self.optimizer not in ("es", "cmaes"):
             raise ValueError(f"{where}: optimizer must be 'es' or 'cmaes', got {self.optimizer!r}")
         if self.aeus_runs not in ("map", "vmap"):
@@ -279,6 +293,9 @@ class APRILState:
       archive: each run's :class:`~april_jax.archive.Archive`.
       best_outcome: the env outcome of each run's best demonstration (what
         the expert compares a new demonstration with).
+      outcomes: the env outcome of every demonstration, (R, N, ...) per leaf
+        (rows ``≥`` the archive's count are zero): with ``best="utility"``
+        an older demonstration can become the best again.
       key: each run's PRNG key (split every iteration).
       eval_key: each run's fixed key of the recorded evaluation.
       queries: () per run, queries asked so far.
@@ -291,6 +308,7 @@ class APRILState:
 
     archive: archive_lib.Archive
     best_outcome: Any
+    outcomes: Any
     key: jax.Array
     eval_key: jax.Array
     queries: jax.Array
@@ -426,8 +444,10 @@ class APRILMethod:
         arch = archive_lib.demonstrate(arch, theta, beh, jnp.bool_(True), self.config.C,
                                        self.config.solver, self._terminal_horizon(params))
         chains = self.config.es.chains
+        outcomes = jax.tree.map(
+            lambda x: jnp.zeros((self.queries + 1,) + x.shape, x.dtype).at[0].set(x), outcome)
         return APRILState(
-            archive=arch, best_outcome=outcome, key=k_run, eval_key=k_eval,
+            archive=arch, best_outcome=outcome, outcomes=outcomes, key=k_run, eval_key=k_eval,
             queries=jnp.int32(0), fitness=jnp.float32(0.0),
             sigma=jnp.zeros((chains,), jnp.float32), unconverged=jnp.int32(0),
             nonfinite=_nonfinite(sm, valid))
@@ -528,11 +548,20 @@ class APRILMethod:
         new_arch = archive_lib.demonstrate(arch, proposal.theta, proposal.behaviour,
                                            jnp.asarray(answer, bool), self.config.C,
                                            self.config.solver, self._terminal_horizon(params))
+        i = jnp.minimum(arch.ranking.count, arch.ranking.capacity - 1)
+        room = ~arch.ranking.full
+        outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
+                                state.outcomes, proposal.outcome)
+        if self.config.best == "utility":
+            ranking = dataclasses.replace(new_arch.ranking,
+                                          best=archive_lib.utility_best(new_arch.ranking))
+            new_arch = dataclasses.replace(new_arch, ranking=ranking)
         became_best = new_arch.ranking.best != arch.ranking.best
-        best_outcome = jax.tree.map(lambda n, o: jnp.where(became_best, n, o),
-                                    proposal.outcome, state.best_outcome)
+        b = jnp.maximum(new_arch.ranking.best, 0)
+        best_outcome = jax.tree.map(lambda all_, o: jnp.where(became_best, all_[b], o),
+                                    outcomes, state.best_outcome)
         new = dataclasses.replace(
-            state, archive=new_arch, best_outcome=best_outcome, key=proposal.key,
+            state, archive=new_arch, best_outcome=best_outcome, outcomes=outcomes, key=proposal.key,
             queries=state.queries + 1, fitness=proposal.fitness, sigma=proposal.sigma,
             unconverged=state.unconverged + proposal.unconverged,
             nonfinite=state.nonfinite + proposal.nonfinite)

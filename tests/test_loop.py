@@ -327,3 +327,62 @@ def test_cmaes_as_the_self_training_optimiser():
     assert np.all(res.value[:, -1] <= res.value[:, 0])
     with pytest.raises(ValueError, match="optimizer"):
         APRILConfig(optimizer="adam")
+
+
+# ----- APRILConfig(best="utility") ----------------------------------------
+
+def _np_utilities(rk):
+    """⟨w, u_i⟩ with w = Σ_c α_c (u_winner − u_loser), in plain NumPy (one run)."""
+    u = np.asarray(rk.u, np.float64)
+    w = np.zeros(u.shape[1])
+    for c in range(int(rk.n_constraints)):
+        w += float(rk.alpha[c]) * (u[int(rk.winner[c])] - u[int(rk.loser[c])])
+    return u[: int(rk.count)] @ w
+
+
+def test_utility_best_outvotes_one_wrong_answer():
+    """u1 ≻ u0; u2 (near u0) loses to u1; then a wrong "yes" for u3 = u0 over
+    u1. The last winner is u3; the learned utility, two constraints for u1
+    against one, keeps u1 on top. (A cycle of three answers, each one
+    against the next, would tie: its soft-margin solution is w = 0.)"""
+    from april_jax import archive as A
+    rk = A.init_ranking(5, 3)
+    u = jnp.asarray([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0.1], [1.0, 0, 0]])
+    for x, wins in zip(u, (True, True, False, True)):
+        rk = A.add(rk, x, jnp.bool_(wins))
+    assert int(rk.best) == 3  # the last winner
+    util = _np_utilities(rk)
+    assert util[1] > util[3] + 0.5 and util[1] > util[2]
+    assert int(A.utility_best(rk)) == 1 == int(np.argmax(util))
+    # Before any constraint w = 0: every utility ties and the best stays.
+    one = A.add(A.init_ranking(5, 3), u[1], jnp.bool_(True))
+    assert int(A.utility_best(one)) == 0 == int(one.best)
+    assert int(A.utility_best(A.init_ranking(5, 3))) == -1
+
+
+def test_best_utility_in_the_loop_follows_the_learned_utility():
+    """With a noisy expert: after every query the best is the archived
+    demonstration of highest ⟨w, u⟩ (NumPy), the expert compares with that
+    one's outcome, and the recorded value is that one's true performance."""
+    cfg = dataclasses.replace(CONFIG, best="utility")
+    method = APRILMethod(ENV, POLICY, 6, cfg, expert=NoisyExpert(ENV, 0.3))
+    state = jax.jit(method.init, static_argnums=2)(jax.random.key(3), PARAMS, 3)
+    step = jax.jit(method.step)
+    for _ in range(6):
+        state, perf = step(state, PARAMS)
+        for r in range(3):
+            rk = jax.tree.map(lambda x: x[r], state.archive.ranking)
+            util = _np_utilities(rk)
+            b = int(rk.best)
+            assert util[b] >= util.max() - 1e-5 * max(1.0, abs(util.max()))
+            for got, every in zip(jax.tree.leaves(state.best_outcome), jax.tree.leaves(state.outcomes)):
+                assert float(got[r]) == float(every[r, b])
+            theta = np.asarray(state.archive.theta[r, b])
+            ref = evaluate(ENV, POLICY, jnp.asarray(theta)[None], state.eval_key[r], PARAMS, 1)
+            assert float(perf.value[r, 0]) == float(ref.value[0])
+
+
+def test_best_rule_is_validated_and_last_winner_is_the_default():
+    assert APRILConfig().best == "last_winner"
+    with pytest.raises(ValueError, match=r"best must be one of \('last_winner', 'utility'\)"):
+        APRILConfig(best="argmax")
