@@ -5,8 +5,6 @@ References are independent of the adapter: gymnax's ``step_env`` / brax's
 Python loops over policies or params.
 """
 
-import dataclasses
-
 import chex
 import jax
 import jax.numpy as jnp
