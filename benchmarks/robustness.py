@@ -2,7 +2,8 @@
 
     python benchmarks/robustness.py [--runs 101] [--iterations 40] [--seed 0]
         [--flips 0 0.1 0.2] [--betas-cancer 0.1] [--betas-mc 20]
-        [--envs cancer mountain_car] [--budget 200] [--out results/robustness] [--resume]
+        [--envs cancer mountain_car] [--best last_winner utility] [--budget 200]
+        [--out results/robustness] [--resume]
 
 The emulated expert of each env (cancer at noise σ = 0, mountain car) answers
 through :class:`april_jax.loop.NoisyExpert` (each answer flipped with
@@ -10,7 +11,11 @@ probability p, independently) or :class:`april_jax.loop.BoltzmannExpert`
 (the new demonstration preferred with probability sigmoid(Δs / β), Δs the
 difference of the env's trajectory scores: steps on mountain car, M + W on
 cancer). Same seeds in every setting, so p = 0 is the Fig. 2 / Fig. 3 APRIL
-curve. Writes ``OUT/results.csv`` (setting = ``cancer flip 0.1`` ...) and
+curve. ``--best`` runs every teacher under each of APRIL's best rules
+(``APRILConfig.best``: ``last_winner``, the paper, and ``utility``, the archived
+demonstration of highest learned utility); a setting under ``utility`` reads
+``cancer flip 0.1, best utility``. Writes ``OUT/results.csv`` (setting =
+``cancer flip 0.1`` ...) and
 ``OUT/robustness.png``; prints the summary tables and the wall time of each
 setting. Checkpoints under ``OUT/checkpoints``; ``--resume`` continues.
 """
@@ -26,7 +31,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 from april_jax import report, studies  # noqa: E402
 from april_jax.cli import _compile_cache  # noqa: E402
-from april_jax.loop import BoltzmannExpert, NoisyExpert  # noqa: E402
+from april_jax.loop import BEST_RULES, BoltzmannExpert, NoisyExpert  # noqa: E402
 
 
 def _experts(env, params, flips, betas):
@@ -49,6 +54,8 @@ def main(argv=None):
                     help="Boltzmann temperatures on mountain car (steps)")
     ap.add_argument("--envs", nargs="+", default=["cancer", "mountain_car"],
                     choices=["cancer", "mountain_car"])
+    ap.add_argument("--best", nargs="+", choices=list(BEST_RULES), default=["last_winner"],
+                    help="APRIL's best rules to run each teacher under (APRILConfig.best)")
     ap.add_argument("--out", default="results/robustness")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-progress", action="store_true")
@@ -70,16 +77,19 @@ def main(argv=None):
             params = dataclasses.replace(params, noise_std=0.0)
         betas = args.betas_cancer if name == "cancer" else args.betas_mc
         row = []
-        for setting, expert in _experts(env, params, args.flips, betas):
-            label = f"APRIL, {setting}"
-            c, sec = studies.run_method(
-                "april", env, params, f"{name} {setting}", runs=args.runs,
-                points=args.iterations, seed=args.seed, out=args.out, resume=args.resume,
-                progress=False if args.no_progress else None, label=label,
-                budget=args.budget, expert=expert)
-            print(f"  {name} {label}: {args.runs} runs x {args.iterations} in {sec:.1f} s",
-                  flush=True)
-            row.append(c)
+        for best in args.best:
+            for setting, expert in _experts(env, params, args.flips, betas):
+                if best != "last_winner":
+                    setting = f"{setting}, best {best}"
+                label = f"APRIL, {setting}"
+                c, sec = studies.run_method(
+                    "april", env, params, f"{name} {setting}", runs=args.runs,
+                    points=args.iterations, seed=args.seed, out=args.out, resume=args.resume,
+                    progress=False if args.no_progress else None, label=label,
+                    budget=args.budget, expert=expert, best=best)
+                print(f"  {name} {label}: {args.runs} runs x {args.iterations} in {sec:.1f} s",
+                      flush=True)
+                row.append(c)
         extra = "survival" if name == "cancer" else None
         print(report.summary_table(row, studies.SUCCESS[name], extra=extra), flush=True)
         curves += row
