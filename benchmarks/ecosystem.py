@@ -172,6 +172,21 @@ def _write_wall(path: str, wall: dict, runs: int, points: int) -> None:
     report.write_text_atomic(path, buf.getvalue())
 
 
+def read_health(path: str, curves: list[report.Curve]) -> None:
+    """Attach the per-run counts of ``path`` (a results_health.csv) to the curves
+    read back from results.csv, so that rewriting the results keeps them."""
+    if not os.path.exists(path):
+        return
+    with open(path, encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    for c in curves:
+        mine = sorted((r for r in rows if (r["method"], r["setting"]) == (c.method, c.setting)),
+                      key=lambda r: int(r["run"]))
+        if len(mine) == c.runs:
+            keys = [k for k in mine[0] if k not in ("method", "setting", "run") and mine[0][k]]
+            c.health = {k: np.asarray([int(r[k]) for r in mine], np.int64) for k in keys}
+
+
 def _merge(old: list[report.Curve], new: list[report.Curve]) -> list[report.Curve]:
     """``old`` with every (method, setting) of ``new`` replaced or added."""
     keys = {(c.method, c.setting) for c in new}
@@ -278,7 +293,7 @@ def targets_table(curves: list[report.Curve], queries=QUERIES) -> str:
     return "\n".join(lines)
 
 
-def health_lines(path: str) -> str:
+def health_lines(path: str, tasks=None) -> str:
     """One line per (method, task) of the health CSV: runs with dropped clusters
     (the 128-cluster buffer full) or non-finite trajectories."""
     if not os.path.exists(path):
@@ -289,12 +304,17 @@ def health_lines(path: str) -> str:
     for r in rows:
         groups.setdefault((r["method"], r["setting"]), []).append(r)
     cells = []
+    missing = [t for t in (tasks or []) if not any(k[1] == t for k in groups)]
     for (method, task), rs in groups.items():
         drop = sum(int(r.get("dropped_clusters") or 0) > 0 for r in rs)
         bad = sum(int(r.get("nonfinite") or 0) > 0 for r in rs)
         cells.append(f"{method} {task}: {drop}/{len(rs)} runs dropped clusters, "
                      f"{bad}/{len(rs)} had non-finite trajectories")
-    return ("- Numerical health (`results_health.csv`): " + "; ".join(cells) + ".") if cells else ""
+    if missing:
+        cells.append(f"{', '.join(missing)}: not in the file (a resumed command's rewrite "
+                     "dropped them before read_health kept them; the study printed them, "
+                     "see below)")
+    return ("- Numerical health of APRIL (`results_health.csv`): " + "; ".join(cells) + ".") if cells else ""
 
 
 def update_page(page: str, out: str) -> list[str]:
@@ -320,7 +340,8 @@ def update_page(page: str, out: str) -> list[str]:
         if b.name == "ecosystem-results":
             body = results_table(curves, read_wall(os.path.join(folder, "wall.csv"))) + "\n"
         else:
-            health = health_lines(os.path.join(folder, "results_health.csv"))
+            health = health_lines(os.path.join(folder, "results_health.csv"),
+                                  list(dict.fromkeys(c.setting for c in curves)))
             body = targets_table(curves) + ("\n\n" + health if health else "") + "\n"
         if body != text[b.start:b.end]:
             changed.append(b.name)
@@ -375,6 +396,7 @@ def main(argv=None):
     _compile_cache()
     path = os.path.join(args.out, "results.csv")
     curves = report.read_csv(path) if (args.resume and os.path.exists(path)) else []
+    read_health(os.path.join(args.out, "results_health.csv"), curves)
     t_all = time.perf_counter()
     for task in args.tasks:
         new, wall = run_task(task, args)
