@@ -3,8 +3,8 @@
     python benchmarks/brax_backends.py [--env inverted_pendulum] [--backends spring positional generalized]
         [--episode-length 200] [--candidates 22] [--trajectories 11]
 
-Rolls out ``--candidates`` random policies × ``--trajectories`` trajectories (one
-twentieth of an APRIL self-training budget of 200 at K = 11, per run) for the
+Rolls out ``--candidates`` random policies × ``--trajectories`` trajectories (a
+tenth of the 220 self-training candidates × K = 11 of one APRIL query of one run) for the
 whole episode with each backend, through ``april_jax.rollout`` (the path APRIL
 uses), and prints the compile time, the run time, the environment steps per
 second and the random policies' mean return (the backends' physics differ, so
