@@ -116,8 +116,14 @@ def test_a_person_answers_in_the_browser(server, browser, tmp_path):
     browser.find_element(By.ID, "numbers").click()
     assert not numbers.is_displayed()
     scene = browser.find_element(By.CSS_SELECTOR, "#side-best canvas.scene")
+    # Rewind with the scrubber (which pauses), then play: the car moves.
+    browser.execute_script("const s = document.getElementById('scrub'); s.value = 0; "
+                           "s.dispatchEvent(new Event('input'));")
+    play = browser.find_element(By.ID, "play")
+    assert play.text == "play"
+    play.click()
     before = scene.screenshot_as_png
-    time.sleep(0.5)
+    time.sleep(1.0)
     assert scene.screenshot_as_png != before  # the car moves
 
     # Three answers by clicking, a reload in between, one by keyboard.

@@ -261,7 +261,9 @@ $("play").onclick = () => {
   if (!playing && t >= frames() - 1) t = 0;
   playing = !playing; $("play").textContent = playing ? "pause" : "play";
 };
-$("scrub").oninput = () => { t = Number($("scrub").value); playing = false; render(); };
+$("scrub").oninput = () => {
+  t = Number($("scrub").value); playing = false; $("play").textContent = "play"; render();
+};
 $("scrub").onchange = () => $("scrub").blur();  // the arrow keys answer again
 $("numbers").onchange = $("learner").onchange = () => state && render();
 document.querySelectorAll("button.answer").forEach((b) => (b.onclick = () => answer(b.dataset.answer)));
