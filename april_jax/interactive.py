@@ -771,11 +771,28 @@ def _header(env, params, seed, capacity, config) -> dict:
             "created": _now()}
 
 
+#: APRILConfig fields added after logs were first written, with their
+#: default's repr: a log whose config has no such field was written under
+#: that default, and it matches a session that keeps the default.
+_LATER_CONFIG_FIELDS = {"best": "'last_winner'"}
+
+
+def _same_config(old, new: str) -> bool:
+    if not isinstance(old, str):
+        return False
+    for name, default in _LATER_CONFIG_FIELDS.items():
+        if f" {name}=" not in old and f"({name}=" not in old:
+            new = new.replace(f", {name}={default}", "")
+    return old == new
+
+
 def _check_header(log: str, old: dict, new: dict) -> None:
     for field in ("env", "env_options", "params", "seed", "config"):
         # A log from before env options were logged was written with the
         # env's options of then; only an env without options matches it.
         mine = old.get(field, {} if field == "env_options" else None)
+        if field == "config" and _same_config(mine, new[field]):
+            continue
         if mine != new[field]:
             raise LogError(f"{log}: the log was written for {field} {mine!r}, this "
                            f"session has {new[field]!r}; use another log or the same settings")

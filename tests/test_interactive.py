@@ -7,6 +7,7 @@ through a pseudo-terminal, on mountain car with a small self-training budget.
 """
 
 import io
+import dataclasses
 import json
 import os
 import select
@@ -376,3 +377,19 @@ def test_cli_on_a_terminal_bad_key_quit_resume_and_ctrl_c(tmp_path):
     assert f"--- query 2 of 4: new candidate {shown}" in out  # the same next candidate
     assert "interrupted: 2 answers saved" in out
     assert [x["answer"] for x in _records(log)[1:]] == ["y", "n"]
+
+
+def test_a_log_from_before_the_best_rule_still_resumes(tmp_path):
+    """Logs written before APRILConfig had ``best`` carry a config repr without
+    it: they were written under ``best='last_winner'`` and resume under it,
+    and only under it."""
+    path = tmp_path / "log.jsonl"
+    _session(path, iterations=3).run(_person("y\nq\n")[0])
+    recs = _records(path)
+    assert ", best='last_winner'" in recs[0]["config"]
+    recs[0]["config"] = recs[0]["config"].replace(", best='last_winner'", "")
+    path.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    assert _session(path, iterations=3).done == 1
+    with pytest.raises(ia.LogError, match="config"):
+        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
+                   config=dataclasses.replace(CONFIG, best="utility"))
