@@ -215,9 +215,10 @@ def solved_of(task: str) -> float | None:
     if task.startswith("gymnax:"):
         from envs.gymnax_adapter import SOLVED
         return SOLVED.get(task[len("gymnax:"):])
-    if task.startswith("brax:"):
-        from envs.brax_adapter import SOLVED
-        return SOLVED.get(task[len("brax:"):])
+    if task.startswith("brax:"):  # a fraction of the episode (the study's default length)
+        from envs.brax_adapter import DEFAULT_EPISODE_LENGTH, SOLVED
+        frac = SOLVED.get(task[len("brax:"):])
+        return None if frac is None else frac * DEFAULT_EPISODE_LENGTH
     return None
 
 
