@@ -48,6 +48,7 @@ import numbers
 from typing import Any, Generic, NamedTuple, TypeVar
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 State = TypeVar("State")
@@ -214,3 +215,37 @@ class Environment(Generic[State, Params, Outcome]):
                 f"{self.name}.step: action must be a scalar or have shape "
                 f"({self.action_dim},), got shape {shape}"
             )
+
+
+class ReturnExpert:
+    """The expert and the metrics of an env scored by its return (the adapters).
+
+    A mixin for an :class:`Environment` whose outcome has ``ret`` (the
+    episode's return) and ``length`` fields and which has a ``solved``
+    attribute (the return that counts as solved, or None): the expert prefers
+    the higher return, the metric is minus the return (lower is better, as for
+    every env here), success is reaching ``solved``.
+    """
+
+    def prefers(self, a, b) -> jax.Array:
+        return a.ret > b.ret
+
+    def metric(self, outcome) -> jax.Array:
+        return -outcome.ret
+
+    def success(self, outcome) -> jax.Array:
+        if self.solved is None:
+            return jnp.zeros(jnp.shape(outcome.ret), bool)
+        return outcome.ret >= self.solved
+
+    def success_threshold(self) -> tuple[str, float]:
+        """``(op, value)`` on the metric (minus the return) for the studies' tables."""
+        return ("<=", -self.solved) if self.solved is not None else ("<", -float("inf"))
+
+    def score(self, outcome, params) -> jax.Array:
+        """The return (larger is better; the reference search and the Boltzmann expert)."""
+        del params
+        return outcome.ret
+
+    def report(self, outcome) -> dict[str, jax.Array]:
+        return {"return": outcome.ret, "length": outcome.length}

@@ -54,7 +54,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import Environment, StepResult, check_int, pytree_dataclass
+from envs.base import Environment, ReturnExpert, StepResult, check_int, pytree_dataclass
 
 __all__ = ["BACKENDS", "BraxEnv", "BraxOutcome", "BraxParams", "BraxState",
            "DEFAULT_BACKEND", "DEFAULT_EPISODE_LENGTH", "SCALES_PATH", "SOLVED", "SUMMARY",
@@ -139,7 +139,7 @@ class BraxOutcome(NamedTuple):
 
 
 @dataclasses.dataclass(frozen=True)
-class BraxEnv(Environment[BraxState, BraxParams, BraxOutcome]):
+class BraxEnv(ReturnExpert, Environment[BraxState, BraxParams, BraxOutcome]):
     """A brax env as an april-jax env; build it with :func:`from_brax`.
 
     Attributes:
@@ -246,28 +246,6 @@ class BraxEnv(Environment[BraxState, BraxParams, BraxOutcome]):
     def outcome(self, final: BraxState, params: BraxParams) -> BraxOutcome:
         return BraxOutcome(ret=final.ret, length=final.t, terminated=final.terminated,
                            final_obs=final.inner.obs)
-
-    def prefers(self, a: BraxOutcome, b: BraxOutcome) -> jax.Array:
-        return a.ret > b.ret
-
-    def metric(self, outcome: BraxOutcome) -> jax.Array:
-        return -outcome.ret
-
-    def success(self, outcome: BraxOutcome) -> jax.Array:
-        if self.solved is None:
-            return jnp.zeros(jnp.shape(outcome.ret), bool)
-        return outcome.ret >= self.solved
-
-    def success_threshold(self) -> tuple[str, float]:
-        """``(op, value)`` on the metric (minus the return) for the studies' tables."""
-        return ("<=", -self.solved) if self.solved is not None else ("<", -float("inf"))
-
-    def score(self, outcome: BraxOutcome, params: BraxParams) -> jax.Array:
-        del params
-        return outcome.ret
-
-    def report(self, outcome: BraxOutcome) -> dict[str, jax.Array]:
-        return {"return": outcome.ret, "length": outcome.length}
 
 
 def from_brax(name: str, backend: str = DEFAULT_BACKEND,

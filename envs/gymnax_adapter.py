@@ -63,7 +63,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import Environment, StepResult, check_int, pytree_dataclass
+from envs.base import Environment, ReturnExpert, StepResult, check_int, pytree_dataclass
 
 __all__ = ["GymnaxEnv", "GymnaxOutcome", "GymnaxState", "INFINITE", "SCALES_PATH", "SOLVED",
            "from_gymnax", "gymnax_names", "load_scales"]
@@ -138,7 +138,7 @@ def _space_name(space) -> str:
 
 
 @dataclasses.dataclass(frozen=True)
-class GymnaxEnv(Environment[GymnaxState, Any, GymnaxOutcome]):
+class GymnaxEnv(ReturnExpert, Environment[GymnaxState, Any, GymnaxOutcome]):
     """A gymnax env as an april-jax env; build it with :func:`from_gymnax`.
 
     Attributes:
@@ -291,29 +291,6 @@ class GymnaxEnv(Environment[GymnaxState, Any, GymnaxOutcome]):
     def outcome(self, final: GymnaxState, params: Any) -> GymnaxOutcome:
         return GymnaxOutcome(ret=final.ret, length=final.t, terminated=final.terminated,
                              final_obs=final.obs)
-
-    def prefers(self, a: GymnaxOutcome, b: GymnaxOutcome) -> jax.Array:
-        return a.ret > b.ret
-
-    def metric(self, outcome: GymnaxOutcome) -> jax.Array:
-        return -outcome.ret
-
-    def success(self, outcome: GymnaxOutcome) -> jax.Array:
-        if self.solved is None:
-            return jnp.zeros(jnp.shape(outcome.ret), bool)
-        return outcome.ret >= self.solved
-
-    def success_threshold(self) -> tuple[str, float]:
-        """``(op, value)`` on the metric (minus the return) for the studies' tables."""
-        return ("<=", -self.solved) if self.solved is not None else ("<", -float("inf"))
-
-    def score(self, outcome: GymnaxOutcome, params: Any) -> jax.Array:
-        """The return (larger is better; the reference search and the Boltzmann expert)."""
-        del params
-        return outcome.ret
-
-    def report(self, outcome: GymnaxOutcome) -> dict[str, jax.Array]:
-        return {"return": outcome.ret, "length": outcome.length}
 
 
 def _bounds(space, where: str) -> tuple[np.ndarray, np.ndarray]:
