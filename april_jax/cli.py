@@ -20,7 +20,7 @@ appending every answer to the JSON Lines ``--log`` and resuming from it;
 ``replay`` rebuilds the archive and the learned utility from a log (see
 :mod:`april_jax.interactive`).
 
-    april interactive --env {mountain_car,cancer} --log FILE [--iterations N]
+    april interactive --env ENV --log FILE [--iterations N]
                       [--seed S] [--budget B] [--expert person] [--no-figure]
     april replay FILE [--json OUT]
 
@@ -512,7 +512,9 @@ def main(argv: list[str] | None = None) -> int:
 
     inter = sub.add_parser("interactive", help="a person (or an emulated one) as the expert, "
                                                "logged and resumable")
-    inter.add_argument("--env", required=True, choices=["mountain_car", "cancer"])
+    inter.add_argument("--env", required=True, type=_env_name,
+                       help="mountain_car, cancer, swarm, gymnax:NAME or brax:NAME (an env "
+                            "without a view of its own is shown by its sensorimotor coordinates)")
     inter.add_argument("--log", required=True, help="JSON Lines log; resumed if it exists")
     inter.add_argument("--iterations", type=_positive_int("--iterations"), default=None,
                        help="answers the log should hold at the end (default 20, or the "

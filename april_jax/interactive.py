@@ -102,8 +102,12 @@ class LogContents(NamedTuple):
 
 
 def _plain(value):
-    """A JSON value from a 0-d array or number (bool, int, float kept apart)."""
+    """A JSON value from an array or number (bool, int, float kept apart); an
+    array of one or more dimensions (e.g. an adapter's final observation)
+    becomes nested lists."""
     a = np.asarray(value)
+    if a.ndim:
+        return [_plain(x) for x in a]
     if a.dtype == bool:
         return bool(a)
     if np.issubdtype(a.dtype, np.integer):
@@ -401,6 +405,8 @@ class EmulatedAnswers:
 
 
 def _fmt(v) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, int):
@@ -812,14 +818,16 @@ def _drop_bad_line(log: str, contents: LogContents, notify) -> None:
 def _same_outcome(logged: dict, rebuilt: dict) -> bool:
     if set(logged) != set(rebuilt):
         return False
-    for k, v in rebuilt.items():
-        w = logged[k]
-        if isinstance(v, float) or isinstance(w, float):
-            if not math.isclose(float(v), float(w), rel_tol=1e-4, abs_tol=1e-5):
-                return False
-        elif v != w:
-            return False
-    return True
+    return all(_same_value(logged[k], v) for k, v in rebuilt.items())
+
+
+def _same_value(w, v) -> bool:
+    if isinstance(v, list) or isinstance(w, list):
+        return (isinstance(v, list) and isinstance(w, list) and len(v) == len(w)
+                and all(_same_value(a, b) for a, b in zip(w, v)))
+    if isinstance(v, float) or isinstance(w, float):
+        return math.isclose(float(v), float(w), rel_tol=1e-4, abs_tol=1e-5)
+    return v == w
 
 
 # --------------------------------------------------------------------------

@@ -393,3 +393,22 @@ def test_a_log_from_before_the_best_rule_still_resumes(tmp_path):
     with pytest.raises(ia.LogError, match="config"):
         ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
                    config=dataclasses.replace(CONFIG, best="utility"))
+
+
+def test_outcomes_with_array_fields_are_logged_as_lists():
+    """An adapter's outcome holds its final observation (an array): it is
+    logged as a list and compared element by element on resume."""
+    from typing import NamedTuple
+
+    class Out(NamedTuple):
+        ret: jax.Array
+        done: jax.Array
+        final_obs: jax.Array
+
+    out = Out(jnp.float32(9.5), jnp.bool_(True), jnp.asarray([0.25, -1.5, 3.0], jnp.float32))
+    logged = json.loads(json.dumps(ia._outcome_dict(out)))
+    assert logged == {"ret": 9.5, "done": True, "final_obs": [0.25, -1.5, 3.0]}
+    assert ia._same_outcome(logged, ia._outcome_dict(out))
+    moved = ia._outcome_dict(out._replace(final_obs=jnp.asarray([0.25, -1.5, 3.1])))
+    assert not ia._same_outcome(logged, moved)
+    assert not ia._same_outcome(logged, {**logged, "final_obs": [0.25, -1.5]})
