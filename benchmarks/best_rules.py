@@ -1,0 +1,79 @@
+"""APRIL's two best rules side by side: ``last_winner`` against ``utility``, paired.
+
+    python benchmarks/best_rules.py RESULTS [RESULTS ...] [--queries 5 10 20 30 40]
+
+Reads the robustness study's ``results.csv`` files (benchmarks/robustness.py,
+with and without ``--best utility``; several files are pooled), pairs each
+setting ``X`` with ``X, best utility`` (same seeds, so run r of one is run r
+of the other) and prints, per pair and query count, the mean ± standard error
+of the best policy's true performance under each rule and of the paired
+difference utility − last_winner (lower is better for both, so a negative
+difference means ``utility`` helped), and how many runs differ at all.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import numpy as np  # noqa: E402
+
+from april_jax import report  # noqa: E402
+
+SUFFIX = ", best utility"
+
+
+def _mean_se(x: np.ndarray) -> str:
+    se = x.std(ddof=1) / math.sqrt(len(x)) if len(x) > 1 else float("nan")
+    return f"{x.mean():.3g} ± {se:.2g}"
+
+
+def pairs(curves) -> list[tuple[report.Curve, report.Curve]]:
+    by = {c.setting: c for c in curves}
+    out = []
+    for s, c in by.items():
+        if s.endswith(SUFFIX) and s[: -len(SUFFIX)] in by:
+            out.append((by[s[: -len(SUFFIX)]], c))
+    return out
+
+
+def table(curves, queries) -> str:
+    found = pairs(curves)
+    if not found:
+        raise SystemExit("best_rules: no setting has both rules (X and 'X, best utility')")
+    lines = ["| setting | queries | last_winner | utility | utility − last_winner | runs differing |",
+             "|---|---:|---|---|---|---:|"]
+    for last, util in found:
+        if last.value.shape != util.value.shape:
+            raise SystemExit(f"best_rules: {last.setting!r}: {last.value.shape} runs x queries "
+                             f"against {util.value.shape}")
+        for q in queries:
+            if not 1 <= q <= last.points:
+                raise SystemExit(f"best_rules: --queries {q} outside 1..{last.points}")
+            a, b = last.value[:, q - 1], util.value[:, q - 1]
+            lines.append(f"| {last.setting} | {q} | {_mean_se(a)} | {_mean_se(b)} | "
+                         f"{_mean_se(b - a)} | {int(np.sum(a != b))}/{len(a)} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("results", nargs="+", help="results folders or results.csv files")
+    ap.add_argument("--queries", type=int, nargs="+", default=[5, 10, 20, 30, 40])
+    args = ap.parse_args(argv)
+    curves = []
+    for path in args.results:
+        csv_path = os.path.join(path, "results.csv") if os.path.isdir(path) else path
+        if not os.path.isfile(csv_path):
+            ap.error(f"no results at {csv_path}")
+        curves += report.read_csv(csv_path)
+    print(table(curves, args.queries))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
