@@ -18,6 +18,7 @@ Reinforcement Learning", ECML PKDD 2012. The modules follow the paper:
 * ``studies``, ``report`` — Fig. 2 / Fig. 3 and the swarm study, tidy CSVs,
   tables, figures;
 * ``swarm_views`` — the swarm's robot paths as a PNG grid and a GIF;
+* ``teachers``  — B-Pref's simulated teachers (SimTeacher, Equal, Skip, ...).
 * ``interactive`` — a person as the expert: session, JSON Lines log, replay.
 
     >>> import april_jax, envs
@@ -33,6 +34,7 @@ Environments live in the sibling package ``envs`` (``envs.make(name, **options)`
 from april_jax import archive, behaviour, cmaes, criteria, es, evaluate, irl, loop, ranksvm, reference
 from april_jax.driver import Results, drive, run
 from april_jax.loop import APRILConfig, APRILMethod, BoltzmannExpert, EmulatedExpert, NoisyExpert
+from april_jax.teachers import Equal, Mistake, Myopic, Rational, SimTeacher, Skip
 from april_jax.policy import BatchWeights, MLPPolicy, MLPWeights
 from april_jax.rollout import Trajectory, rollout, rollout_jit
 
@@ -44,6 +46,13 @@ __all__ = [
     "BoltzmannExpert",
     "EmulatedExpert",
     "NoisyExpert",
+    "SimTeacher",
+    "Equal",
+    "Skip",
+    "Myopic",
+    "Mistake",
+    "Rational",
+    "teachers",
     "Results",
     "drive",
     "cmaes",

@@ -95,10 +95,15 @@ class Ranking:
         return self.u.shape[-1]
 
     @property
+    def rows_capacity(self) -> int:
+        """The constraint rows' room (N − 1 unless made larger for ties)."""
+        return self.winner.shape[-1]
+
+    @property
     def mask(self) -> jax.Array:
-        """(..., N − 1) bool, the real constraint rows (any leading batch axes)."""
+        """(..., rows) bool, the real constraint rows (any leading batch axes)."""
         n = self.n_constraints[..., None]
-        return jnp.arange(self.capacity - 1).reshape((1,) * (n.ndim - 1) + (-1,)) < n
+        return jnp.arange(self.rows_capacity).reshape((1,) * (n.ndim - 1) + (-1,)) < n
 
     @property
     def full(self) -> jax.Array:
@@ -123,13 +128,23 @@ class Ranking:
         return _pad_last(u, dim, self.dim, "Ranking.best_vector")
 
 
-def init_ranking(capacity: int, dim: int) -> Ranking:
-    """An empty ranking of ``capacity`` vectors of length ``dim``."""
+def init_ranking(capacity: int, dim: int, rows: int | None = None) -> Ranking:
+    """An empty ranking of ``capacity`` vectors of length ``dim``.
+
+    ``rows``: room for constraints, default ``capacity − 1`` (one per vector
+    after the first); a tie (:func:`add` with ``tie``) takes two.
+    """
     check_positive_int("capacity", capacity, "init_ranking")
     check_positive_int("dim", dim, "init_ranking")
     if capacity < 2:
         raise ValueError(f"init_ranking: capacity must be an integer >= 2, got {capacity}")
     t = capacity - 1
+    if rows is not None:
+        check_positive_int("rows", rows, "init_ranking")
+        if rows < t:
+            raise ValueError(f"init_ranking: rows must be an integer >= capacity - 1 = {t}, "
+                             f"got {rows}")
+        t = rows
     return Ranking(
         u=jnp.zeros((capacity, dim), jnp.float32),
         count=jnp.int32(0),
@@ -144,7 +159,7 @@ def init_ranking(capacity: int, dim: int) -> Ranking:
 
 
 def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
-        config: ranksvm.SolverConfig = ranksvm.SolverConfig()) -> Ranking:
+        config: ranksvm.SolverConfig = ranksvm.SolverConfig(), tie=False) -> Ranking:
     """Append ``u_new`` and the expert's answer; re-solve the archive's RankSVM.
 
     The first vector becomes the best with no constraint. Later ones add the
@@ -159,6 +174,10 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
       u_new: (D,) the new demonstration's behaviour vector.
       new_wins: () bool, the expert's answer "``u_new`` beats ``u_best``".
       C: RankSVM soft-margin weight.
+      tie: () bool, the answer is "equal": both constraints ``u_new ≻ u_best``
+        and ``u_best ≻ u_new`` are added (``new_wins`` is ignored, the best
+        stays). Without room for two more rows the vector is stored with no
+        constraint.
     """
     _check_unbatched(ranking, "add")
     i = ranking.count
@@ -168,11 +187,20 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
     duplicate = ~first & jnp.all(u_new == u_best)
     add_constraint = room & ~first & ~duplicate
     j = ranking.n_constraints
+    rows = ranking.rows_capacity
+    tie = jnp.asarray(tie, bool)
+    tie_room = j + 1 < rows
+    add_constraint = add_constraint & (~tie | tie_room)
+    new_wins = jnp.asarray(new_wins, bool) & ~tie
     win = jnp.where(new_wins, i, ranking.best)
     lose = jnp.where(new_wins, ranking.best, i)
-    jw = jnp.minimum(j, ranking.capacity - 2)
+    jw = jnp.minimum(j, rows - 1)
     winner = jnp.where(add_constraint, ranking.winner.at[jw].set(win), ranking.winner)
     loser = jnp.where(add_constraint, ranking.loser.at[jw].set(lose), ranking.loser)
+    add_second = add_constraint & tie
+    jw2 = jnp.minimum(j + 1, rows - 1)
+    winner = jnp.where(add_second, winner.at[jw2].set(lose), winner)
+    loser = jnp.where(add_second, loser.at[jw2].set(win), loser)
     u = jnp.where(room, ranking.u.at[jnp.minimum(i, ranking.capacity - 1)].set(u_new), ranking.u)
     best = jnp.where(room & (first | (add_constraint & new_wins)), i, ranking.best)
     new = dataclasses.replace(
@@ -181,7 +209,7 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
         count=jnp.where(room, i + 1, i),
         winner=winner,
         loser=loser,
-        n_constraints=j + add_constraint.astype(jnp.int32),
+        n_constraints=j + add_constraint.astype(jnp.int32) + add_second.astype(jnp.int32),
         best=best.astype(jnp.int32),
         n_duplicates=ranking.n_duplicates + (room & duplicate).astype(jnp.int32),
     )
@@ -234,15 +262,17 @@ class Archive:
 
 
 def init_archive(capacity: int, num_params: int, cluster_capacity: int,
-                 sensorimotor_dim: int, terminal: bool = False) -> Archive:
+                 sensorimotor_dim: int, terminal: bool = False,
+                 rows: int | None = None) -> Archive:
     """An empty archive for ``capacity`` demonstrations.
 
     ``terminal``: behaviour vectors get one more coordinate after the
     clusters, the *terminal cluster* (SPEC §5 ablation): see :func:`with_terminal`.
+    ``rows``: room for constraints (:func:`init_ranking`).
     """
     check_positive_int("num_params", num_params, "init_archive")
     return Archive(
-        ranking=init_ranking(capacity, cluster_capacity + int(bool(terminal))),
+        ranking=init_ranking(capacity, cluster_capacity + int(bool(terminal)), rows),
         theta=jnp.zeros((capacity, num_params), jnp.float32),
         clusters=init_clusters(cluster_capacity, sensorimotor_dim),
     )
@@ -266,7 +296,7 @@ def with_terminal(u: jax.Array, n_valid: jax.Array, horizon: int, k_max: int) ->
 def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
                 new_wins: jax.Array, C=100.0,
                 config: ranksvm.SolverConfig = ranksvm.SolverConfig(),
-                horizon: int | None = None) -> Archive:
+                horizon: int | None = None, tie=False) -> Archive:
     """Add a demonstration (SPEC §1 steps 2–3) to the archive.
 
     Its private clusters become shared (``behaviour.commit``), its vector is
@@ -278,6 +308,7 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
       behaviour: the demonstrated trajectory's :class:`Behaviour` against
         ``archive.clusters`` (unbatched).
       new_wins: () bool, the expert's answer; ignored for the first one.
+      tie: () bool, the answer "equal" (:func:`add`).
       horizon: T, needed (static) when the archive has a terminal cluster
         (:func:`init_archive` with ``terminal=True``).
     """
@@ -291,7 +322,7 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
     i = jnp.minimum(archive.ranking.count, archive.ranking.capacity - 1)
     room = ~archive.ranking.full
     return Archive(
-        ranking=add(archive.ranking, u, new_wins, C, config),
+        ranking=add(archive.ranking, u, new_wins, C, config, tie),
         theta=jnp.where(room, archive.theta.at[i].set(theta), archive.theta),
         clusters=committed.clusters,
     )

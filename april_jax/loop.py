@@ -66,10 +66,30 @@ __all__ = [
     "Proposal",
     "BEST_RULES",
     "CRITERIA",
+    "EQUAL_RULES",
+    "NO", "YES", "EQUAL", "SKIP",
+    "answer_code",
 ]
 
 CRITERIA = ("aeus", "utility")
 """Self-training criteria: AEUS (the paper) or the plain utility J_t (PPL, the ablation)."""
+
+NO, YES, EQUAL, SKIP = 0, 1, 2, 3
+"""The answers an expert can give, as int32 codes: the best so far is better
+(``NO``), the new demonstration is better (``YES``), they are equally good
+(``EQUAL``), or no answer (``SKIP``: the query is spent, the archive unchanged).
+An expert may also return a bool (``True`` = ``YES``)."""
+
+EQUAL_RULES = ("skip", "tie")
+"""What APRIL does with an "equal" answer (``APRILConfig.equal``): nothing, like a
+skip (the default), or a tie, both orders as RankSVM constraints."""
+
+
+def answer_code(answer: Any) -> jax.Array:
+    """An expert's answer as an int32 code (:data:`YES`, :data:`NO`, :data:`EQUAL`,
+    :data:`SKIP`): a bool is ``YES`` or ``NO``, an integer passes through."""
+    return jnp.asarray(answer).astype(jnp.int32)
+
 
 BEST_RULES = ("last_winner", "utility")
 """Which demonstration is the best (``APRILConfig.best``): the last one the expert
@@ -227,6 +247,14 @@ class APRILConfig:
         (after every answer, the archived demonstration of highest learned
         utility ⟨w, u⟩, :func:`april_jax.archive.utility_best`, so the
         RankSVM's soft margin can outvote a single wrong answer).
+      equal: what an "equal" answer (:data:`EQUAL`, from a teacher with an
+        ``equal`` threshold or a person's ``e``) does: ``"skip"`` (default: no
+        constraint, the demonstration is not archived, like a skip) or
+        ``"tie"`` (the demonstration is archived with both orders against the
+        best as constraints, ``u_new ≻ u_best`` and ``u_best ≻ u_new``, whose
+        hinges together are flat while ``|⟨w, u_new − u_best⟩| ≤ 1`` and push
+        the utility difference back inside that band; the archive gets room
+        for two constraints per query). A skip (:data:`SKIP`) never adds anything.
       optimizer: ``"es"`` (the (1+λ)-ES of ``es``, SPEC §4) or ``"cmaes"``
         (SPEC §4's ablation: CMA-ES with its default λ and σ0 = ``es.sigma0``,
         started at the best demonstration's θ, ``es.budget // λ``
@@ -252,6 +280,7 @@ class APRILConfig:
     common_random_numbers: bool = False
     optimizer: str = "es"
     best: str = "last_winner"
+    equal: str = "skip"
 
     def __post_init__(self):
         where = "APRILConfig"
@@ -273,6 +302,8 @@ class APRILConfig:
                 raise ValueError(f"{where}: {name} must be a bool, got {getattr(self, name)!r}")
         if self.best not in BEST_RULES:
             raise ValueError(f"{where}: best must be one of {BEST_RULES}, got {self.best!r}")
+        if self.equal not in EQUAL_RULES:
+            raise ValueError(f"{where}: equal must be one of {EQUAL_RULES}, got {self.equal!r}")
         if self.optimizer not in ("es", "cmaes"):
             raise ValueError(f"{where}: optimizer must be 'es' or 'cmaes', got {self.optimizer!r}")
         if self.aeus_runs not in ("map", "vmap"):
@@ -368,7 +399,9 @@ class APRILMethod:
         is ``queries + 1`` demonstrations; static).
       config: :class:`APRILConfig`.
       expert: a jittable expert ``expert(key, new_outcome, best_outcome) ->
-        bool``; default :class:`EmulatedExpert` of ``env``.
+        bool`` or an int32 answer code (:data:`YES`, :data:`NO`, :data:`EQUAL`,
+        :data:`SKIP`; :mod:`april_jax.teachers`); default :class:`EmulatedExpert`
+        of ``env``.
     """
 
     env: Any
@@ -436,9 +469,10 @@ class APRILMethod:
     def _init_one(self, key, params):
         k_theta, k_demo, k_eval, k_run = self._init_keys(key)
         env = self.env
+        rows = 2 * self.queries if self.config.equal == "tie" else None
         arch = archive_lib.init_archive(self.queries + 1, self.policy.num_params,
                                         self.config.cluster_capacity, env.sensorimotor_dim,
-                                        terminal=self.config.terminal_cluster)
+                                        terminal=self.config.terminal_cluster, rows=rows)
         theta = self.policy.init(k_theta)
         beh, outcome, sm, valid = self._demonstrate_one(arch.clusters, theta, k_demo, params)
         arch = archive_lib.demonstrate(arch, theta, beh, jnp.bool_(True), self.config.C,
@@ -545,11 +579,18 @@ class APRILMethod:
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive
+        code = answer_code(answer)
+        tie = self.config.equal == "tie"
         new_arch = archive_lib.demonstrate(arch, proposal.theta, proposal.behaviour,
-                                           jnp.asarray(answer, bool), self.config.C,
-                                           self.config.solver, self._terminal_horizon(params))
+                                           code == YES, self.config.C, self.config.solver,
+                                           self._terminal_horizon(params),
+                                           tie=(code == EQUAL) if tie else False)
+        # No answer (a skip, or "equal" under equal="skip"): the demonstration
+        # is not archived; the query is spent.
+        ignored = (code == SKIP) | ((code == EQUAL) & (not tie)) | (code < 0) | (code > SKIP)
+        new_arch = jax.tree.map(lambda old, nw: jnp.where(ignored, old, nw), arch, new_arch)
         i = jnp.minimum(arch.ranking.count, arch.ranking.capacity - 1)
-        room = ~arch.ranking.full
+        room = ~arch.ranking.full & ~ignored
         outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
                                 state.outcomes, proposal.outcome)
         if self.config.best == "utility":
@@ -623,7 +664,7 @@ class APRILMethod:
         proposal = self._propose_batch(state, params)
         k_expert = jax.vmap(lambda kk: jax.random.fold_in(kk, 1))(state.key)
         answer = jax.vmap(self.expert)(k_expert, proposal.outcome, state.best_outcome)
-        return self.update(state, proposal, answer, params)
+        return self.update(state, proposal, answer_code(answer), params)
 
     def propose(self, state: APRILState, params) -> Proposal:
         """Steps 1–2 for every run (for an expert outside jit)."""
@@ -631,7 +672,9 @@ class APRILMethod:
 
     def update(self, state: APRILState, proposal: Proposal, answer: jax.Array,
                params) -> tuple[APRILState, Performance]:
-        """Steps 3–4 given the expert's (R,) answers."""
+        """Steps 3–4 given the expert's (R,) answers: bools (``True``: the new
+        demonstration is better) or int32 codes (:data:`YES`, :data:`NO`,
+        :data:`EQUAL`, :data:`SKIP`)."""
         new, perf = jax.vmap(self._update_one, in_axes=(0, 0, 0, None))(
             state, proposal, answer, params)
         return new, jax.tree.map(lambda x: x[:, None], perf)
