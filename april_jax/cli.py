@@ -4,18 +4,22 @@
     april run --env {mountain_car,cancer,swarm,gymnax:NAME,brax:NAME} --method {april,irl,cmaes,onebit,april-utility}
               --runs R --iterations T [--noise S] [--target T --robots N] [--seed N]
               --out DIR [--resume]
-              [--budget B] [--no-progress]
+              [--budget B] [--no-progress] [--expert SPEC] [--best RULE] [--equal RULE]
     april reproduce [--quick] [--runs R] [--iterations T] [--out DIR] [--resume]
 
 ``run`` drives one method for R independent runs (checkpointed after every
 step in ``DIR/checkpoints``, ``--resume`` continues), prints a summary table
-and writes ``DIR/results.csv``. ``reproduce`` runs the paper's Fig. 2 and
+and writes ``DIR/results.csv``; for APRIL, ``--expert`` picks a simulated
+teacher (:func:`april_jax.teachers.parse`: ``flip=P``, ``boltzmann=B``,
+``equal=T``, ``skip=T`` or several joined by commas, a B-Pref SimTeacher),
+``--best`` and ``--equal`` the :class:`~april_jax.loop.APRILConfig` rules.
+``reproduce`` runs the paper's Fig. 2 and
 Fig. 3 studies (``--quick``: 11 runs, noise 0 and 0.1) and writes their CSVs
 and figures. Compiled programs are cached in ``~/.cache/april_jax/xla``
 (``APRIL_JAX_CACHE`` overrides; ``APRIL_JAX_CACHE=off`` disables).
 
 ``interactive`` runs one APRIL run with a person as the expert (or an
-emulated, possibly fallible one: ``--expert emulated|flip=P|boltzmann=BETA``),
+emulated, possibly fallible one: ``--expert emulated|SPEC``, a teacher as for ``run``),
 appending every answer to the JSON Lines ``--log`` and resuming from it;
 ``replay`` rebuilds the archive and the learned utility from a log (see
 :mod:`april_jax.interactive`).
@@ -210,11 +214,27 @@ def _run(args) -> int:
         params = dataclasses.replace(params, noise_std=args.noise)
     setting = (f"{params.noise_std:g}" if args.env == "cancer"
                else env.target if args.env == "swarm" else args.env)
+    april_options = {k: v for k, v in (("best", args.best), ("equal", args.equal))
+                     if v is not None}
+    if args.expert is not None or april_options:
+        if args.method not in ("april", "april-utility"):
+            given = ["--expert"] * (args.expert is not None) + [f"--{k}" for k in april_options]
+            print(f"april run: {', '.join(given)} apply to APRIL only (got --method "
+                  f"{args.method})", file=sys.stderr)
+            return 2
+        if args.expert is not None:
+            from april_jax import teachers
+            try:
+                april_options["expert"] = teachers.parse(args.expert, env, params)
+            except ValueError as err:
+                print(f"april run: {err}", file=sys.stderr)
+                return 2
+            setting = f"{setting} {args.expert}"
     _compile_cache()
     curve, seconds = studies.run_method(
         args.method, env, params, setting, runs=args.runs, points=args.iterations,
         seed=args.seed, out=args.out, resume=args.resume,
-        progress=False if args.no_progress else None, budget=args.budget)
+        progress=False if args.no_progress else None, budget=args.budget, **april_options)
     print(f"april run: {curve.method} on {args.env} (setting {setting}), {args.runs} runs x "
           f"{args.iterations} queries in {seconds:.1f} s")
     extra = {"cancer": "survival", "swarm": "spread" if setting == "dispersion"
@@ -253,23 +273,19 @@ def _reproduce(args) -> int:
 
 
 def _expert_spec(text):
-    """``person``, ``emulated``, ``flip=P`` (P in [0, 1]) or ``boltzmann=B`` (B > 0)."""
-    name, _, value = text.partition("=")
-    if name in ("person", "emulated") and not value:
-        return name, None
-    if name in ("flip", "boltzmann") and value:
-        try:
-            x = float(value)
-        except ValueError:
-            x = float("nan")
-        if name == "flip" and 0.0 <= x <= 1.0:
-            return name, x
-        if name == "boltzmann" and 0.0 < x < float("inf"):
-            return name, x
-        allowed = "a number in [0, 1]" if name == "flip" else "a finite number > 0"
-        raise argparse.ArgumentTypeError(f"--expert {name}=P: P must be {allowed}, got {value!r}")
-    raise argparse.ArgumentTypeError(
-        f"--expert must be person, emulated, flip=P or boltzmann=BETA, got {text!r}")
+    """``person`` or a teacher (:func:`april_jax.teachers.parse`): ``emulated``, or
+    ``KEY=VALUE[,KEY=VALUE...]`` with KEY among eps/flip, beta/boltzmann, equal,
+    skip, gamma; the syntax and ranges are checked here, before any env or compile."""
+    from april_jax import teachers
+
+    text = text.strip()
+    if text == "person":
+        return text
+    try:
+        teachers.parse_fields(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{err} (or person)") from None
+    return text
 
 
 def _answers(n: int) -> str:
@@ -364,23 +380,24 @@ def _interactive(args) -> int:
 
     try:
         from april_jax import interactive as ia
-        from april_jax.loop import BoltzmannExpert, EmulatedExpert, NoisyExpert
+        from april_jax import teachers
 
         opened = _open_session(args, "april interactive", live)
         if isinstance(opened, int):
             return opened
         session, iterations = opened
         env, params = session.env, session.params
-        kind, value = args.expert
-        if kind == "person":
+        if args.expert == "person":
             png = None if args.no_figure else os.path.splitext(log)[0] + ".png"
             expert = ia.TerminalExpert(png=png)
         else:
-            jit_expert = {"emulated": lambda: EmulatedExpert(env),
-                          "flip": lambda: NoisyExpert(env, value),
-                          "boltzmann": lambda: BoltzmannExpert(env, value, params)}[kind]()
-            expert = ia.EmulatedAnswers(jit_expert, name=f"{kind}" + (
-                f"={value:g}" if value is not None else ""), echo=sys.stdout)
+            try:
+                jit_expert = teachers.parse(args.expert, env, params)
+            except ValueError as err:
+                print(f"april interactive: {err}", file=sys.stderr)
+                return 2
+            expert = ia.EmulatedAnswers(jit_expert, name=args.expert.replace(" ", ""),
+                                        echo=sys.stdout)
         if session.done >= iterations:
             print(f"the log already holds {session.done} answers (--iterations {iterations})")
         else:
@@ -471,6 +488,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", default="results")
 
     from april_jax import studies as studies_mod
+    from april_jax.loop import BEST_RULES, EQUAL_RULES
     from april_jax.studies import METHODS
 
     run = sub.add_parser("run", help="R independent runs of one method; results.csv and a table")
@@ -493,6 +511,15 @@ def main(argv: list[str] | None = None) -> int:
     run.add_argument("--seed", type=int, default=0)
     run.add_argument("--budget", type=_positive_int("--budget"), default=200,
                      help="self-training / policy-search evaluations per iteration")
+    run.add_argument("--expert", type=_expert_spec, default=None,
+                     help="APRIL: a simulated teacher instead of the emulated expert: "
+                          "KEY=VALUE[,KEY=VALUE...] with KEY flip (eps), boltzmann (beta), "
+                          "equal, skip or gamma, e.g. flip=0.1,equal=5 (docs/robustness.md)")
+    run.add_argument("--best", default=None, choices=list(BEST_RULES),
+                     help="APRIL: the best demonstration, last_winner (default, the paper's) "
+                          "or utility (highest learned utility)")
+    run.add_argument("--equal", default=None, choices=list(EQUAL_RULES),
+                     help="APRIL: what an 'equal' answer does, skip (default) or tie")
     run.add_argument("--out", required=True)
     run.add_argument("--resume", action="store_true")
     run.add_argument("--no-progress", action="store_true")
@@ -526,8 +553,10 @@ def main(argv: list[str] | None = None) -> int:
     inter.add_argument("--preference", default=None, choices=list(envs.CANCER_PREFERENCES),
                        help="cancer: the emulated expert's rule (default final_sum, or the "
                             "log's); a person answers by their own")
-    inter.add_argument("--expert", type=_expert_spec, default=("person", None),
-                       help="person (default), emulated, flip=P or boltzmann=BETA")
+    inter.add_argument("--expert", type=_expert_spec, default="person",
+                       help="person (default), emulated, or a simulated teacher: "
+                            "KEY=VALUE[,KEY=VALUE...] with KEY flip (eps), boltzmann (beta), "
+                            "equal, skip or gamma (docs/robustness.md), e.g. flip=0.1,equal=5")
     inter.add_argument("--no-figure", action="store_true",
                        help="no PNG of each query next to the log")
 

@@ -13,9 +13,11 @@ demonstration of the proposed θ with the iteration's key (what the expert is
 shown), and the update with the answer (:meth:`APRILMethod.update`).
 
 **Answers.** ``y``: the new demonstration is better than the best so far;
-``n``: it is not; ``s``: can't tell — the demonstration is dropped, nothing is
-learned, and only the run's key moves on (the next proposal is a new one);
-``q``: quit. A skip counts as an answer towards ``iterations``.
+``n``: it is not; ``e``: they are equally good (what APRIL does with it is
+``APRILConfig.equal``: by default nothing, as a skip, or a tie constraint);
+``s``: can't tell — the demonstration is dropped, nothing is learned, and only
+the run's key moves on (the next proposal is a new one); ``q``: quit. A skip
+counts as an answer towards ``iterations``.
 
 **The log** is JSON Lines, one object per line, appended and fsynced the
 moment an answer is given. Line 1 is the session header (``"type":
@@ -53,7 +55,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.loop import APRILConfig, APRILMethod, Proposal, _int, _nonfinite
+from april_jax.loop import (EQUAL, NO, YES, APRILConfig, APRILMethod, Proposal, _int, _nonfinite,
+                            answer_code)
 from april_jax.policy import MLPPolicy
 from april_jax.report import write_text_atomic
 from april_jax.rollout import rollout_jit
@@ -78,11 +81,13 @@ __all__ = [
 FORMAT = "april-jax-log/1"
 """The ``format`` field of a log's header."""
 
-ANSWERS = ("y", "n", "s")
-"""The answers a log records: better, not better, can't tell (skip)."""
+ANSWERS = ("y", "n", "e", "s")
+"""The answers a log records: better, not better, equal, can't tell (skip)."""
 
-_KEYS = {"y": "y", "yes": "y", "n": "n", "no": "n", "s": "s", "skip": "s",
-         "q": "q", "quit": "q"}
+_KEYS = {"y": "y", "yes": "y", "n": "n", "no": "n", "e": "e", "equal": "e", "s": "s",
+         "skip": "s", "q": "q", "quit": "q"}
+
+_CODES = {"y": YES, "n": NO, "e": EQUAL}
 
 
 class LogError(ValueError):
@@ -395,13 +400,14 @@ class EmulatedAnswers:
     echo: TextIO | None = None
 
     def ask(self, query: Query) -> str:
-        ans = bool(_emulated_answer(self.expert, query.key, query.new.outcome_tree,
-                                    query.best.outcome_tree))
+        from april_jax.teachers import answer_name
+        code = int(answer_code(_emulated_answer(self.expert, query.key, query.new.outcome_tree,
+                                                query.best.outcome_tree)))
+        ans = answer_name(code)
         if self.echo is not None:
             print(f"query {query.iteration}/{query.total}: new {_brief(query.new.outcome)} vs "
-                  f"best {_brief(query.best.outcome)} -> {'y' if ans else 'n'}",
-                  file=self.echo, flush=True)
-        return "y" if ans else "n"
+                  f"best {_brief(query.best.outcome)} -> {ans}", file=self.echo, flush=True)
+        return ans
 
 
 def _fmt(v) -> str:
@@ -546,7 +552,7 @@ class TerminalExpert:
                 print("(install the [plot] extra for a figure of each query)", file=out)
         while True:
             print("Is the new behaviour better than the best so far? "
-                  "[y]es / [n]o / [s]kip (can't tell) / [q]uit: ", end="", file=out, flush=True)
+                  "[y]es / [n]o / [e]qual / [s]kip (can't tell) / [q]uit: ", end="", file=out, flush=True)
             line = self.stdin.readline()
             if line == "":
                 print("", file=out)
@@ -556,7 +562,7 @@ class TerminalExpert:
             key = _KEYS.get(line.strip().lower())
             if key is not None:
                 return key
-            print(f"  {line.strip()!r} is not an answer: type y, n, s or q", file=out)
+            print(f"  {line.strip()!r} is not an answer: type y, n, e, s or q", file=out)
 
 
 # --------------------------------------------------------------------------
@@ -670,9 +676,11 @@ class Session:
         if answer == "s":
             self.state = _skip(self.state)
             return None
+        before = int(self.state.archive.ranking.count[0])
         self.state, perf = _commit(self.method, self.state, jnp.asarray(shown.theta), demo,
-                                   jnp.bool_(answer == "y"), self.params)
-        self.demos.append(shown)
+                                   jnp.int32(_CODES[answer]), self.params)
+        if int(self.state.archive.ranking.count[0]) > before:  # not an ignored "equal"
+            self.demos.append(shown)
         self._best = int(self.state.archive.ranking.best[0])
         return perf
 
@@ -780,7 +788,7 @@ def _header(env, params, seed, capacity, config) -> dict:
 #: APRILConfig fields added after logs were first written, with their
 #: default's repr: a log whose config has no such field was written under
 #: that default, and it matches a session that keeps the default.
-_LATER_CONFIG_FIELDS = {"best": "'last_winner'"}
+_LATER_CONFIG_FIELDS = {"best": "'last_winner'", "equal": "'skip'"}
 
 
 def _same_config(old, new: str) -> bool:
@@ -840,7 +848,7 @@ class Replay:
 
     Attributes:
       session: the rebuilt :class:`Session` (``session.state`` holds the archive).
-      counts: answers by kind (``y``, ``n``, ``s``).
+      counts: answers by kind (``y``, ``n``, ``e``, ``s``).
       utility: (demonstrations,) the learned utility ⟨w, u_i⟩ of each
         archived demonstration (archive order: iteration 0 first), ``w`` the
         archive's RankSVM solution.
@@ -872,7 +880,8 @@ class Replay:
         s = self.session
         best = s.best
         lines = [f"{s.log}: {s.env.name}, seed {s.seed}, {s.done} answers "
-                 f"({self.counts['y']} y, {self.counts['n']} n, {self.counts['s']} skipped)"]
+                 f"({self.counts['y']} y, {self.counts['n']} n, {self.counts['e']} equal, "
+                 f"{self.counts['s']} skipped)"]
         if s.mismatches:
             lines.append(f"  warning: the rebuilt outcomes differ from the logged ones at "
                          f"iterations {s.mismatches[:10]} (another version or machine?)")
@@ -934,7 +943,7 @@ def summarise(session: Session) -> Replay:
     kind = type(session.demos[0].outcome_tree)
     agree = []
     for r in session.answers:
-        if r["answer"] == "s" or not r.get("best_outcome") or not hasattr(kind, "_fields"):
+        if r["answer"] in ("s", "e") or not r.get("best_outcome") or not hasattr(kind, "_fields"):
             continue
         new = kind(**{k: jnp.asarray(v) for k, v in r["outcome"].items()})
         best = kind(**{k: jnp.asarray(v) for k, v in r["best_outcome"].items()})

@@ -69,7 +69,7 @@ def success_threshold(env: Any) -> tuple[str, float]:
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
                 sigma0: float | None = None, irl_config: Any = None, expert: Any = None,
                 capacity: int | None = None, irl_budget: int | None = None,
-                best: str | None = None) -> Any:
+                best: str | None = None, equal: str | None = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
@@ -79,14 +79,16 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     ``irl_budget`` the policy-search budget per iteration of ``irl-goal``, the
     strongest honest IRL (default ``budget``; ``irl``, SPEC §6's reading,
     always uses ``budget``), ``best`` APRIL's best rule
-    (:data:`april_jax.loop.BEST_RULES`; default ``APRILConfig``'s).
+    (:data:`april_jax.loop.BEST_RULES`; default ``APRILConfig``'s), ``equal``
+    what APRIL does with an "equal" answer (:data:`april_jax.loop.EQUAL_RULES`).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
     if expert is not None and name not in ("april", "april-utility"):
         raise ValueError(f"make_method: expert applies to APRIL only, not {name!r}")
-    if best is not None and name not in ("april", "april-utility"):
-        raise ValueError(f"make_method: best applies to APRIL only, not {name!r}")
+    for opt, value in (("best", best), ("equal", equal)):
+        if value is not None and name not in ("april", "april-utility"):
+            raise ValueError(f"make_method: {opt} applies to APRIL only, not {name!r}")
     policy = MLPPolicy.for_env(env)
     es = ESConfig(budget=budget, sigma0=sigma0)
     if name in ("april", "april-utility"):
@@ -94,6 +96,8 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
         cap = {} if capacity is None else {"cluster_capacity": capacity}
         if best is not None:
             cap["best"] = best
+        if equal is not None:
+            cap["equal"] = equal
         return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit, **cap),
                            expert=expert)
     if name in ("irl", "irl-goal"):

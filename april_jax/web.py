@@ -16,7 +16,7 @@ JSON with named fields:
   ``id`` and both views), self-training ``progress``, the ``history``;
 * ``GET /api/events`` self-training progress as server-sent events, one
   ``data:`` line of JSON per change, ending once the query is ready;
-* ``POST /api/answer`` ``{"id": QUERY_ID, "answer": "y" | "n" | "s"}``;
+* ``POST /api/answer`` ``{"id": QUERY_ID, "answer": "y" | "n" | "e" | "s"}``;
 * ``POST /api/stop`` ends the server (every answer is already in the log).
 
 **Safety.** It binds 127.0.0.1 unless told otherwise. Every request must carry
@@ -335,7 +335,7 @@ def make_app(web: WebSession, token: str):
             return bad(f"id must be the query's id (a non-empty string), got {qid!r}")
         if ans not in ia.ANSWERS:
             return bad(f"answer must be one of {', '.join(ia.ANSWERS)} (y: new is better, "
-                       f"n: best is better, s: can't tell), got {ans!r}")
+                       f"n: best is better, e: equally good, s: can't tell), got {ans!r}")
         status, out = await run_in_threadpool(web.answer, qid, ans)
         return JSONResponse(out, status_code=status)
 

@@ -71,3 +71,31 @@ def test_run_rejects_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(["run", "--env", "mountain_car", "--method", "ppo", "--out", str(tmp_path)])
     assert "invalid choice: 'ppo'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(base + ["--expert", "flip=2"])
+    assert "flip must be a number in [0, 1]" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(base + ["--expert", "eps=0.1,temperature=3"])
+    assert "'temperature=3' is not KEY=VALUE" in capsys.readouterr().err
+    assert cli.main(base + ["--expert", "gamma=0.9"]) == 2
+    assert "per-step score" in capsys.readouterr().err
+    irl = ["run", "--env", "mountain_car", "--method", "irl", "--out", str(tmp_path)]
+    assert cli.main(irl + ["--expert", "flip=0.1", "--equal", "tie"]) == 2
+    assert "--expert, --equal apply to APRIL only" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(base + ["--best", "first"])
+    assert "invalid choice: 'first'" in capsys.readouterr().err
+
+
+def test_run_with_a_teacher_on_the_tiny_budget(tmp_path, capsys, monkeypatch):
+    """``--expert`` reaches APRIL: a teacher that skips every query learns nothing."""
+    monkeypatch.setenv("APRIL_JAX_CACHE", "off")
+    out = tmp_path / "skip"
+    assert cli.main(["run", "--env", "cancer", "--method", "april", "--runs", "2",
+                     "--iterations", "3", "--budget", "22", "--expert", "skip=1e9",
+                     "--out", str(out), "--no-progress"]) == 0
+    rows = _csv(out / "results.csv")
+    assert {r["setting"] for r in rows} == {"0 skip=1e9"}
+    for run in ("0", "1"):
+        values = {r["value"] for r in rows if r["run"] == run}
+        assert len(values) == 1, values  # the first demonstration stays the best

@@ -309,15 +309,16 @@ def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
     assert "'what' is not an answer" in r.stdout
     with open(log, "a") as f:
         f.write('{"type":"answer","iter')  # a crash mid-write
-    r = _cli(MC + ["--log", log, "--iterations", "3"], stdin="s\n")
+    r = _cli(MC + ["--log", log, "--iterations", "4"], stdin="equal\ns\n")
     assert r.returncode == 0, r.stderr
-    assert "(resuming)" in r.stdout and "session complete: 3 answers" in r.stdout
+    assert "(resuming)" in r.stdout and "session complete: 4 answers" in r.stdout
     assert "line 4 is not a complete record" in r.stdout and os.path.exists(log + ".bad")
-    assert [x["answer"] for x in _records(log)[1:]] == ["y", "n", "s"]
+    assert [x["answer"] for x in _records(log)[1:]] == ["y", "n", "e", "s"]
     r = _cli(["replay", log, "--json", str(tmp_path / "summary.json")])
     assert r.returncode == 0, r.stderr
-    assert "3 answers (1 y, 1 n, 1 skipped)" in r.stdout
-    assert json.loads((tmp_path / "summary.json").read_text())["counts"] == {"y": 1, "n": 1, "s": 1}
+    assert "4 answers (1 y, 1 n, 1 equal, 1 skipped)" in r.stdout
+    assert json.loads((tmp_path / "summary.json").read_text())["counts"] == {
+        "y": 1, "n": 1, "e": 1, "s": 1}
     r = _cli(MC + ["--log", log, "--seed", "1"])
     assert r.returncode == 2 and "seed" in r.stderr and "Traceback" not in r.stderr
     r = _cli(["interactive", "--env", "mountain_car", "--log", log, "--expert", "flip=2"])

@@ -149,8 +149,8 @@ def test_an_answer_is_taken_once_and_stale_ids_get_409(served):
     (b"[1, 2]", "must be a JSON object"),
     (b'{"answer": "y"}', "id must be the query's id"),
     (b'{"id": 3, "answer": "y"}', "id must be the query's id"),
-    (b'{"id": "1-abc", "answer": "maybe"}', "answer must be one of y, n, s"),
-    (b'{"id": "1-abc", "answer": "q"}', "answer must be one of y, n, s"),
+    (b'{"id": "1-abc", "answer": "maybe"}', "answer must be one of y, n, e, s"),
+    (b'{"id": "1-abc", "answer": "q"}', "answer must be one of y, n, e, s"),
     (b'{"id": "1-abc", "answer": "y", "file": "/etc/passwd"}', "unknown field(s) file"),
     (b'{"id": "' + b"x" * 5000 + b'", "answer": "y"}', "at most 4096"),
     (b"\xff\xfe", "must be a JSON object"),
@@ -406,7 +406,7 @@ def test_kill_9_between_answers_then_restart_resumes(tmp_path):
     assert [r["answer"] for r in records(log)[1:]] == ["y"]
     # april replay reads the log the page wrote.
     rep = ia.replay(str(log), config=CONFIG)
-    assert rep.counts == {"y": 1, "n": 0, "s": 0} and rep.session.best.iteration == 1
+    assert rep.counts == {"y": 1, "n": 0, "e": 0, "s": 0} and rep.session.best.iteration == 1
 
 
 def test_bad_command_lines_name_the_parameter(tmp_path, capsys):

@@ -139,7 +139,7 @@ def test_a_person_answers_in_the_browser(server, browser, tmp_path):
     browser.refresh()
     _wait_query(browser, 3)
     assert len(browser.find_elements(By.CSS_SELECTOR, "#history .thumb")) == 2
-    browser.find_element(By.ID, "ans-s").click()
+    browser.find_element(By.ID, "ans-e").click()
     _wait_query(browser, 4)
     browser.find_element(By.TAG_NAME, "body").send_keys(Keys.ARROW_RIGHT)  # right: new is better
     WebDriverWait(browser, TIMEOUT).until(
@@ -149,9 +149,9 @@ def test_a_person_answers_in_the_browser(server, browser, tmp_path):
     elapsed = time.perf_counter() - t0
 
     answers = [r["answer"] for r in records(log)[1:]]
-    assert answers == ["y", "n", "s", "y"]
+    assert answers == ["y", "n", "e", "y"]
     terminal = mountain_car_session(tmp_path / "terminal.jsonl")
-    person = ia.TerminalExpert(stdin=io.StringIO("y\nn\ns\ny\n"), stdout=io.StringIO(),
+    person = ia.TerminalExpert(stdin=io.StringIO("y\nn\ne\ny\n"), stdout=io.StringIO(),
                                png=None)
     assert terminal.run(person, ITERATIONS) == "done"
     assert stripped(tmp_path / "terminal.jsonl") == stripped(log)

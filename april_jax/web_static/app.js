@@ -1,4 +1,4 @@
-// The april web page: two behaviours animated side by side, three answers.
+// The april web page: two behaviours animated side by side, four answers.
 // Everything it shows comes from GET /api/state; every answer names its query.
 "use strict";
 const TOKEN = document.querySelector('meta[name="april-token"]').content;
@@ -198,7 +198,7 @@ function render() {
   for (const h of s.history) {
     const div = document.createElement("div"); div.className = "thumb";
     const c = document.createElement("canvas"); c.width = 72; c.height = 40; div.appendChild(c);
-    const label = { y: "new better", n: "best better", s: "can't tell" }[h.answer];
+    const label = { y: "new better", n: "best better", e: "equal", s: "can't tell" }[h.answer];
     div.insertAdjacentHTML("beforeend", `<br>#${h.iteration} <b class="${h.answer}">${label}</b>`);
     if ($("numbers").checked && h.value !== null) div.insertAdjacentHTML("beforeend", `<br>${fmt(h.value)}`);
     strip.appendChild(div); drawThumb(c, h.thumb);
@@ -270,7 +270,7 @@ document.querySelectorAll("button.answer").forEach((b) => (b.onclick = () => ans
 $("stop").onclick = stop;
 document.addEventListener("keydown", (e) => {
   if (e.ctrlKey || e.metaKey || e.altKey || e.target.tagName === "INPUT" && e.target.type !== "checkbox") return;
-  const a = { y: "y", ArrowRight: "y", n: "n", ArrowLeft: "n", s: "s" }[e.key];
+  const a = { y: "y", ArrowRight: "y", n: "n", ArrowLeft: "n", e: "e", s: "s" }[e.key];
   if (a) { e.preventDefault(); answer(a); }
   else if (e.key === "q") stop();
   else if (e.key === " ") { e.preventDefault(); $("play").click(); }
