@@ -1,9 +1,10 @@
-"""APRIL with a fallible expert: answers flipped with probability p, or Boltzmann.
+"""APRIL with a fallible expert: answers flipped with probability p, Boltzmann, B-Pref.
 
     python benchmarks/robustness.py [--runs 101] [--iterations 40] [--seed 0]
         [--flips 0 0.1 0.2] [--betas-cancer 0.1] [--betas-mc 20]
-        [--envs cancer mountain_car] [--best last_winner utility] [--budget 200]
-        [--out results/robustness] [--resume]
+        [--teachers-cancer SPEC ...] [--teachers-mc SPEC ...]
+        [--envs cancer mountain_car] [--best last_winner utility] [--equal skip tie]
+        [--budget 200] [--out results/robustness] [--resume]
 
 The emulated expert of each env (cancer at noise σ = 0, mountain car) answers
 through :class:`april_jax.loop.NoisyExpert` (each answer flipped with
@@ -14,7 +15,11 @@ cancer). Same seeds in every setting, so p = 0 is the Fig. 2 / Fig. 3 APRIL
 curve. ``--best`` runs every teacher under each of APRIL's best rules
 (``APRILConfig.best``: ``last_winner``, the paper, and ``utility``, the archived
 demonstration of highest learned utility); a setting under ``utility`` reads
-``cancer flip 0.1, best utility``. Writes ``OUT/results.csv`` (setting =
+``cancer flip 0.1, best utility``. ``--teachers-cancer`` / ``--teachers-mc``
+add simulated teachers by their ``--expert`` text (:func:`april_jax.teachers.parse`;
+e.g. B-Pref's mix ``beta=0.1,eps=0.1,equal=0.05``), each a setting named by
+that text; ``--equal`` runs those that can answer "equal" under each of
+APRIL's "equal" rules (``APRILConfig.equal``; ``, equal tie`` in the setting). Writes ``OUT/results.csv`` (setting =
 ``cancer flip 0.1`` ...) and
 ``OUT/robustness.png``; prints the summary tables and the wall time of each
 setting. Checkpoints under ``OUT/checkpoints``; ``--resume`` continues.
@@ -31,14 +36,25 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 from april_jax import report, studies  # noqa: E402
 from april_jax.cli import _compile_cache  # noqa: E402
-from april_jax.loop import BEST_RULES, BoltzmannExpert, NoisyExpert  # noqa: E402
+from april_jax import teachers  # noqa: E402
+from april_jax.loop import BEST_RULES, EQUAL_RULES, BoltzmannExpert, NoisyExpert  # noqa: E402
 
 
-def _experts(env, params, flips, betas):
+def _experts(env, params, flips, betas, specs):
     for p in flips:
         yield f"flip {p:g}", NoisyExpert(env, p)
     for b in betas:
         yield f"boltzmann {b:g}", BoltzmannExpert(env, b, params)
+    for spec in specs:
+        yield spec, teachers.parse(spec, env, params)
+
+
+def _spec(text):
+    try:
+        teachers.parse_fields(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text.replace(" ", "")
 
 
 def main(argv=None):
@@ -52,6 +68,13 @@ def main(argv=None):
                     help="Boltzmann temperatures on cancer (units of M + W)")
     ap.add_argument("--betas-mc", type=float, nargs="*", default=[20.0],
                     help="Boltzmann temperatures on mountain car (steps)")
+    ap.add_argument("--teachers-cancer", type=_spec, nargs="*", default=[],
+                    help="simulated teachers on cancer, each an --expert text (score: -(M + W))")
+    ap.add_argument("--teachers-mc", type=_spec, nargs="*", default=[],
+                    help="simulated teachers on mountain car, each an --expert text (score: "
+                         "-steps)")
+    ap.add_argument("--equal", nargs="+", choices=list(EQUAL_RULES), default=["skip"],
+                    help="APRIL's rules for an 'equal' answer to run each teacher under")
     ap.add_argument("--envs", nargs="+", default=["cancer", "mountain_car"],
                     choices=["cancer", "mountain_car"])
     ap.add_argument("--best", nargs="+", choices=list(BEST_RULES), default=["last_winner"],
@@ -76,17 +99,23 @@ def main(argv=None):
         if name == "cancer":
             params = dataclasses.replace(params, noise_std=0.0)
         betas = args.betas_cancer if name == "cancer" else args.betas_mc
+        specs = args.teachers_cancer if name == "cancer" else args.teachers_mc
         row = []
-        for best in args.best:
-            for setting, expert in _experts(env, params, args.flips, betas):
+        grid = [(b, e) for b in args.best for e in args.equal]
+        for best, equal in grid:
+            for setting, expert in _experts(env, params, args.flips, betas, specs):
+                if equal != "skip" and getattr(expert, "equal", 0.0) == 0.0:
+                    continue  # never answers "equal": the rule cannot matter
                 if best != "last_winner":
                     setting = f"{setting}, best {best}"
+                if equal != "skip":
+                    setting = f"{setting}, equal {equal}"
                 label = f"APRIL, {setting}"
                 c, sec = studies.run_method(
                     "april", env, params, f"{name} {setting}", runs=args.runs,
                     points=args.iterations, seed=args.seed, out=args.out, resume=args.resume,
                     progress=False if args.no_progress else None, label=label,
-                    budget=args.budget, expert=expert, best=best)
+                    budget=args.budget, expert=expert, best=best, equal=equal)
                 print(f"  {name} {label}: {args.runs} runs x {args.iterations} in {sec:.1f} s",
                       flush=True)
                 row.append(c)
