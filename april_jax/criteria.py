@@ -156,3 +156,6 @@ def utility(ranking: Ranking, candidates: jax.Array) -> jax.Array:
     dim = candidates.shape[-1]
     w = ranking.alpha @ ranking.rows(dim)
     return jnp.mean(candidates @ w, axis=-1)
+
+
+from april_jax.bayes import eubo, thompson  # noqa: E402  (the Bayesian family, issue 21)

@@ -71,8 +71,9 @@ __all__ = [
     "answer_code",
 ]
 
-CRITERIA = ("aeus", "utility")
-"""Self-training criteria: AEUS (the paper) or the plain utility J_t (PPL, the ablation)."""
+CRITERIA = ("aeus", "eubo", "thompson", "utility")
+"""Self-training criteria: AEUS (the paper), EUBO or Thompson sampling on a Laplace
+posterior (issue 21, :mod:`april_jax.bayes`), or the plain utility J_t (PPL, the ablation)."""
 
 NO, YES, EQUAL, SKIP = 0, 1, 2, 3
 """The answers an expert can give, as int32 codes: the best so far is better
@@ -194,7 +195,19 @@ class APRILConfig:
     Attributes:
       es: the self-training (1+λ)-ES (budget 200, λ = 10, 1 restart; σ0 by the
         policy's dimension, 0.5 on mountain car and 5.36 on cancer).
-      criterion: ``"aeus"`` (the paper) or ``"utility"`` (greedy J_t, ablation).
+      criterion: ``"aeus"`` (the paper), ``"eubo"``, ``"thompson"`` or
+        ``"utility"`` (greedy J_t, ablation). ``"eubo"`` and ``"thompson"``
+        fit :func:`april_jax.bayes.laplace` (its default settings) to the
+        archive once per query: ``"eubo"`` ranks candidates by
+        ``EUBOValue.log_improvement``, the log of EUBO minus its
+        candidate-independent part (the same order as EUBO, without float
+        underflow far below the best; the recorded ``fitness`` is in these
+        units); ``"thompson"`` by ``⟨w̃, u⟩`` for one posterior draw per run
+        per query, shared by the whole self-training search. Its key is
+        derived from the run's archive (its first policy's parameters and the
+        count of demonstrations), so it is fixed within a search, differs
+        between runs and queries, and is reproduced by the same seed; a query
+        whose answer adds nothing (a skip) leaves the next draw unchanged.
       C: RankSVM soft-margin weight (100).
       eps: ε of the sensorimotor clusters (0.5).
       num_trajectories: K per self-training candidate; None = 11 for a
@@ -490,6 +503,20 @@ class APRILMethod:
         """The batched self-training criterion: thetas (R, M, n), keys (R,) → (R, M)."""
         k = self.num_trajectories
         cfg = self.config
+        if cfg.criterion in ("eubo", "thompson"):
+            from april_jax import bayes
+
+            # Once per query, outside the search: the posterior and (Thompson)
+            # each run's draw key, fixed for the whole search.
+            posterior = jax.vmap(bayes.laplace)(arch.ranking)
+
+            def draw_key(a):
+                key = jax.random.key(21)
+                for b in jax.lax.bitcast_convert_type(a.theta[0, :4], jnp.uint32):
+                    key = jax.random.fold_in(key, b)
+                return jax.random.fold_in(key, a.ranking.count)
+
+            draw_keys = jax.vmap(draw_key)(arch)
 
         def fitness(thetas, keys):
             crn = cfg.common_random_numbers
@@ -502,9 +529,17 @@ class APRILMethod:
             if cfg.terminal_cluster:
                 u = archive_lib.with_terminal(u, beh.n_valid, self.env.horizon(params),
                                               cfg.cluster_capacity)
+            zero = jnp.zeros(u.shape[0], jnp.int32)
             if cfg.criterion == "utility":
-                zero = jnp.zeros(u.shape[0], jnp.int32)
                 return jax.vmap(criteria.utility)(arch.ranking, u), jnp.stack([zero, bad], -1)
+            if cfg.criterion == "eubo":
+                val = jax.vmap(lambda r, uu, p: bayes.eubo(r, uu, posterior=p))(
+                    arch.ranking, u, posterior)
+                return val.log_improvement, jnp.stack([zero, bad], -1)
+            if cfg.criterion == "thompson":
+                val = jax.vmap(lambda r, uu, kk, p: bayes.thompson(r, uu, kk, posterior=p))(
+                    arch.ranking, u, draw_keys, posterior)
+                return val, jnp.stack([zero, bad], -1)
 
             def one(args):
                 val = criteria.aeus(args[0], args[1], cfg.C, cfg.solver, chunk=cfg.aeus_chunk,
