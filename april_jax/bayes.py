@@ -223,19 +223,22 @@ _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 def _log_h(z: jax.Array) -> jax.Array:
     """``log(φ(z) + z Φ(z))`` for any z, without underflow (h is E[(Z + z)⁺], Z ~ N(0, 1)).
 
-    ``z ≥ −1``: directly. ``−25 ≤ z < −1``: ``h = φ(z) (1 + z √(π/2) erfcx(−z/√2))``
-    (relative error ~ eps z²). ``z < −25``: the asymptotic series
-    ``h = φ(z) z⁻² (1 − 3 z⁻² + 15 z⁻⁴ − 105 z⁻⁶)``.
+    ``z ≥ −1``: directly. ``−12 ≤ z < −1``: ``h = φ(z) (1 + z √(π/2) erfcx(−z/√2))``
+    (relative error ~ eps z²). ``z < −12``: the asymptotic series
+    ``h = φ(z) z⁻² (1 − 3 z⁻² + 15 z⁻⁴ − 105 z⁻⁶ + 945 z⁻⁸)`` (relative
+    error < 2e-7). The switch at −12 also keeps away from
+    ``jax.scipy.special.erfcx``'s float32 gap (jax 0.10.2: it returns 0 for
+    arguments in [9.195, 9.419], i.e. z ≈ −13).
     """
     log_phi = -0.5 * z * z - _LOG_SQRT_2PI
     direct = jnp.log(jnp.maximum(jnp.exp(log_phi) + z * jax.scipy.stats.norm.cdf(z),
                                  jnp.finfo(z.dtype).tiny))
-    zm = jnp.minimum(z, -1.0)
+    zm = jnp.clip(z, -12.0, -1.0)
     mid = log_phi + jnp.log(jnp.maximum(1.0 + zm * math.sqrt(math.pi / 2) * erfcx(-zm / math.sqrt(2.0)),
                                         jnp.finfo(z.dtype).tiny))
-    zi = 1.0 / jnp.minimum(z, -25.0) ** 2
-    tail = log_phi + jnp.log(zi) + jnp.log1p(zi * (-3.0 + zi * (15.0 - 105.0 * zi)))
-    return jnp.where(z >= -1.0, direct, jnp.where(z >= -25.0, mid, tail))
+    zi = 1.0 / jnp.minimum(z, -12.0) ** 2
+    tail = log_phi + jnp.log(zi) + jnp.log1p(zi * (-3.0 + zi * (15.0 + zi * (-105.0 + 945.0 * zi))))
+    return jnp.where(z >= -1.0, direct, jnp.where(z >= -12.0, mid, tail))
 
 
 def eubo(ranking: Ranking, candidates: jax.Array, prior_scale=PRIOR_SCALE,
@@ -275,7 +278,7 @@ def eubo(ranking: Ranking, candidates: jax.Array, prior_scale=PRIOR_SCALE,
         posterior = laplace(ranking, prior_scale, temperature, newton_steps)
     dim = candidates.shape[-1]
     u_best = ranking.best_vector(dim)
-    x = candidates - u_best
+    x = candidates - u_best.reshape((1,) * (candidates.ndim - 1) + (dim,))
     m = x[..., :posterior.dim] @ posterior.mean
     sd = jnp.sqrt(posterior.variance(x))
     pos = sd > 0
