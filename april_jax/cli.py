@@ -225,6 +225,7 @@ def _run(args) -> int:
         if args.expert is not None:
             from april_jax import teachers
             try:
+                env = teachers.env_for(args.expert, env)
                 april_options["expert"] = teachers.parse(args.expert, env, params)
             except ValueError as err:
                 print(f"april run: {err}", file=sys.stderr)

@@ -12,9 +12,10 @@ env's own units: steps on mountain car, M + W on cancer):
   ``beta`` is a temperature in score units, B-Pref's β is its inverse);
 * :func:`Equal` ``(threshold)``: "equal" when ``|s(new) − s(best)| < threshold``;
 * :func:`Skip` ``(threshold)``: no answer when both scores are ``≤ threshold``;
-* :func:`Myopic` ``(gamma)``: later steps weigh more (``Σ_t γ^{T−1−t} r_t``);
-  it needs a per-step score, which no env of april-jax has yet, so it is
-  refused with an error;
+* :func:`Myopic` ``(gamma)``: later steps weigh more (``Σ_t γ^{n−1−t} r_t``);
+  it reads the discounted per-step score of an env wrapped in
+  :class:`envs.Discounted` with the same γ (cancer and mountain car have a
+  per-step score), and is refused with an error on any other env;
 * :class:`SimTeacher` ``(beta, gamma, eps, skip, equal)``: all of them at once,
   applied in B-Pref's order: skip, then equal (on the undiscounted scores),
   then the rational (or perfect) answer, then the mistake, and "equal"
@@ -23,7 +24,8 @@ env's own units: steps on mountain car, M + W on cancer):
 Every teacher is a frozen, hashable, jittable ``teacher(key, new_outcome,
 best_outcome)`` returning an int32 answer code (:data:`april_jax.loop.YES`,
 ``NO``, ``EQUAL``, ``SKIP``) or a bool; APRIL's loop takes either.
-:func:`parse` reads the CLI's ``--expert`` specification.
+:func:`parse` reads the CLI's ``--expert`` specification (and :func:`env_for`
+wraps the env for a myopic one).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ import jax.numpy as jnp
 from april_jax.loop import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert
 
 __all__ = ["SimTeacher", "Equal", "Skip", "Myopic", "Mistake", "Rational", "parse",
-           "SPEC_KEYS", "answer_name"]
+           "parse_fields", "env_for", "SPEC_KEYS", "answer_name"]
 
 _NAMES = {NO: "n", YES: "y", EQUAL: "e", SKIP: "s"}
 
@@ -71,11 +73,21 @@ def _hashable_params(env: Any, params: Any, where: str) -> Any:
     return params
 
 
-def _refuse_myopic(env: Any, where: str) -> None:
+def _check_myopic(env: Any, gamma: float, where: str) -> None:
+    from envs.myopic import Discounted, has_step_score
+    if isinstance(env, Discounted):
+        if float(env.gamma) != float(gamma):
+            raise ValueError(f"{where}: gamma = {gamma:g} but the env is Discounted with gamma = "
+                             f"{env.gamma:g}; use the same")
+        return
+    name = getattr(env, "name", env)
+    if has_step_score(env):
+        raise ValueError(
+            f"{where}: gamma < 1 (Myopic) reads the discounted per-step score: wrap the env, "
+            f"env = envs.Discounted(env, {gamma:g}), and run APRIL on the wrapped env")
     raise ValueError(
-        f"{where}: gamma < 1 (Myopic) needs a per-step score, and env {env.name!r} has none "
-        f"(no env of april-jax has one yet: its outcomes summarise a trajectory by its final "
-        f"state); use gamma = 1")
+        f"{where}: gamma < 1 (Myopic) needs a per-step score, and env {name!r} has none "
+        f"(step_score(state, next_state, params); cancer and mountain_car have one)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,8 +98,10 @@ class SimTeacher:
       env: the env (its trajectory score and, for a perfect answer, ``prefers``).
       beta: the rational teacher's temperature in score units (> 0), or None
         for the perfect answer ``env.prefers(new, best)``.
-      gamma: the myopic discount in (0, 1]; only 1 is available (no env has
-        a per-step score).
+      gamma: the myopic discount in (0, 1]; below 1 the yes/no answer (perfect
+        or rational) compares ``outcome.discounted`` of an env wrapped in
+        :class:`envs.Discounted` with this γ (skip and equal read the
+        undiscounted score, as in B-Pref).
       eps: probability in [0, 1] of flipping the yes/no answer (a mistake).
       skip: no answer (:data:`~april_jax.loop.SKIP`) when both scores are
         ``≤ skip``; None (default) never skips.
@@ -133,7 +147,7 @@ class SimTeacher:
             raise ValueError(f"{where}: env {self.env.name!r} has no trajectory score; give it "
                              f"a score(outcome, params) method (larger is better)")
         if self.gamma < 1.0:
-            _refuse_myopic(self.env, where)
+            _check_myopic(self.env, self.gamma, where)
 
     def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
         from april_jax.reference import trajectory_score
@@ -143,10 +157,16 @@ class SimTeacher:
             s_new = trajectory_score(self.env, new, self.params)
             s_best = trajectory_score(self.env, best, self.params)
             d = s_new - s_best
-        if self.beta is None:
-            yes = jnp.asarray(self.env.prefers(new, best), bool)
+        if self.gamma < 1.0:  # myopic: the yes/no answer reads the discounted sums
+            d_yes = new.discounted - best.discounted
+            perfect = d_yes > 0
         else:
-            yes = u_rational < jax.nn.sigmoid(d / jnp.float32(self.beta))
+            d_yes = d if needs_score else None
+            perfect = jnp.asarray(self.env.prefers(new, best), bool)
+        if self.beta is None:
+            yes = perfect
+        else:
+            yes = u_rational < jax.nn.sigmoid(d_yes / jnp.float32(self.beta))
         yes = yes ^ (u_mistake < jnp.float32(self.eps))
         code = jnp.where(yes, YES, NO).astype(jnp.int32)
         if self.equal > 0:
@@ -171,9 +191,10 @@ def Skip(env: Any, threshold: float, params: Any = None) -> SimTeacher:
 
 
 def Myopic(env: Any, gamma: float, params: Any = None) -> SimTeacher:
-    """B-Pref's myopic teacher (later steps weigh ``γ^{T−1−t}``). Needs a per-step
-    score: refused with an error wherever none exists (every env here, for now);
-    ``gamma = 1`` is the perfect teacher."""
+    """B-Pref's myopic teacher: the trajectory whose per-step scores, step t of n
+    weighed ``γ^(n−1−t)``, sum higher is better. ``env`` must be
+    :class:`envs.Discounted` ``(inner, gamma)`` (refused with an error otherwise);
+    ``gamma = 1`` is the perfect teacher on any env."""
     return SimTeacher(env, gamma=gamma, params=params)
 
 
@@ -213,6 +234,16 @@ def parse(spec: str, env: Any, params: Any = None) -> Any:
     if list(fields) == ["beta"]:
         return BoltzmannExpert(env, fields["beta"], params)
     return SimTeacher(env, params=params, **fields)
+
+
+def env_for(spec: str, env: Any) -> Any:
+    """The env a teacher of ``spec`` needs: ``envs.Discounted(env, gamma)`` for a
+    myopic one (``gamma < 1``) on an env with a per-step score, else ``env``."""
+    from envs.myopic import Discounted, has_step_score
+    gamma = (parse_fields(spec) or {}).get("gamma", 1.0)
+    if gamma < 1.0 and has_step_score(env) and not isinstance(env, Discounted):
+        return Discounted(env, gamma)
+    return env
 
 
 def parse_fields(spec: str) -> dict | None:

@@ -46,7 +46,7 @@ def _experts(env, params, flips, betas, specs):
     for b in betas:
         yield f"boltzmann {b:g}", BoltzmannExpert(env, b, params)
     for spec in specs:
-        yield spec, teachers.parse(spec, env, params)
+        yield spec, teachers.parse(spec, teachers.env_for(spec, env), params)
 
 
 def _spec(text):
@@ -112,7 +112,7 @@ def main(argv=None):
                     setting = f"{setting}, equal {equal}"
                 label = f"APRIL, {setting}"
                 c, sec = studies.run_method(
-                    "april", env, params, f"{name} {setting}", runs=args.runs,
+                    "april", getattr(expert, "env", env), params, f"{name} {setting}", runs=args.runs,
                     points=args.iterations, seed=args.seed, out=args.out, resume=args.resume,
                     progress=False if args.no_progress else None, label=label,
                     budget=args.budget, expert=expert, best=best, equal=equal)

@@ -18,6 +18,7 @@ import numpy as np
 from envs.base import Environment, StepResult, pytree_dataclass, static_field
 from envs.cancer import PREFERENCES as CANCER_PREFERENCES
 from envs.cancer import Cancer, CancerOutcome, CancerParams, CancerState
+from envs.myopic import Discounted, DiscountedOutcome, has_step_score
 from envs.gymnax_adapter import GymnaxEnv, GymnaxOutcome, GymnaxState, from_gymnax
 from envs.swarm import TARGETS as SWARM_TARGETS
 from envs.swarm import Swarm, SwarmOutcome, SwarmParams, SwarmState
@@ -152,6 +153,8 @@ __all__ = [
     "CancerOutcome",
     "CancerParams",
     "CancerState",
+    "Discounted",
+    "DiscountedOutcome",
     "Environment",
     "GymnaxEnv",
     "GymnaxOutcome",
@@ -159,6 +162,7 @@ __all__ = [
     "PREFIXES",
     "brax_names",
     "check_name",
+    "has_step_score",
     "from_brax",
     "from_gymnax",
     "gymnax_names",

@@ -34,7 +34,10 @@ Besides the dynamics an environment declares what the rest of APRIL needs:
 * optionally ``report(outcome)``: a dict of further per-trajectory quantities
   the studies record beside the metric (cancer: ``survival``); default none;
 * optionally ``score(outcome, params)``: a scalar, larger is better, consistent
-  with ``prefers``, for the reference search and the Boltzmann expert.
+  with ``prefers``, for the reference search and the Boltzmann expert;
+* optionally ``step_score(state, next_state, params)``: a scalar per step,
+  larger is better, whose sum over a trajectory ranks like ``score`` (up to a
+  constant), for B-Pref's myopic teacher (:mod:`envs.myopic`).
 
 A multi-agent env (``num_agents = N > 1``, the swarm) runs one shared policy
 on every agent: its observation is (N, obs_dim) and its action (N, action_dim);

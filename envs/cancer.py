@@ -245,6 +245,13 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
         short = (params.horizon - outcome.months_lived).astype(jnp.float32)
         return jnp.where(outcome.alive, mine, -DEATH_PENALTY - short)
 
+    def step_score(self, state: CancerState, next_state: CancerState,
+                   params: CancerParams) -> jax.Array:
+        """The per-step score (optional contract, :mod:`envs.myopic`): the month's
+        fall of M + W; a trajectory's sum is ``(M + W)_0 − (M + W)_T``."""
+        del params
+        return (state.tumor + state.toxicity) - (next_state.tumor + next_state.toxicity)
+
     def metric(self, outcome: CancerOutcome) -> jax.Array:
         return outcome.final_sum
 

@@ -166,6 +166,13 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
             jnp.where(neither, a.max_position > b.max_position, a.reached),
         )
 
+    def step_score(self, state: MountainCarState, next_state: MountainCarState,
+                   params: MountainCarParams) -> jax.Array:
+        """The per-step score (optional contract, :mod:`envs.myopic`): −1 per step
+        taken; a trajectory that reaches the top sums to −steps."""
+        del state, next_state, params
+        return jnp.float32(-1.0)
+
     def metric(self, outcome: MountainCarOutcome) -> jax.Array:
         return outcome.steps.astype(jnp.float32)
 

@@ -77,8 +77,9 @@ def test_run_rejects_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(base + ["--expert", "eps=0.1,temperature=3"])
     assert "'temperature=3' is not KEY=VALUE" in capsys.readouterr().err
-    assert cli.main(base + ["--expert", "gamma=0.9"]) == 2
-    assert "per-step score" in capsys.readouterr().err
+    swarm = ["run", "--env", "swarm", "--method", "april", "--out", str(tmp_path)]
+    assert cli.main(swarm + ["--expert", "gamma=0.9"]) == 2
+    assert "needs a per-step score" in capsys.readouterr().err
     irl = ["run", "--env", "mountain_car", "--method", "irl", "--out", str(tmp_path)]
     assert cli.main(irl + ["--expert", "flip=0.1", "--equal", "tie"]) == 2
     assert "--expert, --equal apply to APRIL only" in capsys.readouterr().err

@@ -193,3 +193,121 @@ def test_codes_from_an_all_off_teacher_give_the_emulated_loop_bit_for_bit():
     np.testing.assert_array_equal(plain.value, coded.value)
     for a, b in zip(jax.tree.leaves(plain.state.archive), jax.tree.leaves(coded.state.archive)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+# ----- the myopic teacher and the discounted per-step score ------------------
+
+def test_discounted_mountain_car_has_the_closed_form_and_changes_nothing_else():
+    import envs
+    from april_jax.policy import MLPPolicy
+    from april_jax.rollout import rollout
+
+    mc, params = envs.make("mountain_car")
+    gamma = 0.95
+    wrapped = envs.Discounted(mc, gamma)
+    policy = MLPPolicy.for_env(mc)
+    thetas = policy.init(jax.random.key(2), (64,)) * 3.0
+    plain = rollout(mc, policy, thetas, jax.random.key(0), params, 1)
+    disc = rollout(wrapped, policy, thetas, jax.random.key(0), params, 1)
+    for a, b in zip(plain.outcome, disc.outcome.inner):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(plain.sensorimotor, disc.sensorimotor)
+    reached = np.asarray(plain.outcome.reached)
+    n = np.where(reached, np.asarray(plain.outcome.steps), mc.horizon(params))
+    expected = -(1.0 - gamma ** n) / (1.0 - gamma)  # −Σ_{t<n} γ^(n−1−t)
+    np.testing.assert_allclose(np.asarray(disc.outcome.discounted), expected, rtol=1e-4)
+    assert 0 < reached.sum() < reached.size  # both kinds of trajectory were checked
+
+
+def test_discounted_cancer_against_a_plain_python_loop():
+    import envs
+
+    cancer, params = envs.make("cancer")
+    gamma = 0.7
+    wrapped = envs.Discounted(cancer, gamma)
+    doses = [0.2, 0.9, 0.5, 0.0, 1.0, 0.3, 0.6, 0.6, 0.1, 0.8, 0.4, 0.7]
+    key = jax.random.key(3)
+    state, sums = cancer.reset(key, params).state, []
+    w_state = wrapped.reset(key, params).state
+    for t, dose in enumerate(doses):
+        k = jax.random.fold_in(key, t)
+        sums.append(float(state.tumor + state.toxicity))
+        state = cancer.step(k, state, jnp.float32(dose), params).state
+        w_state = wrapped.step(k, w_state, jnp.float32(dose), params).state
+    sums.append(float(state.tumor + state.toxicity))
+    r = [sums[t] - sums[t + 1] for t in range(len(doses))]
+    expected = sum(gamma ** (len(r) - 1 - t) * r[t] for t in range(len(r)))
+    out = wrapped.outcome(w_state, params)
+    assert abs(float(out.discounted) - expected) < 1e-5
+    assert float(out.inner.final_sum) == float(state.tumor + state.toxicity)
+    with pytest.raises(ValueError, match="gamma must be"):
+        envs.Discounted(cancer, 1.5)
+    with pytest.raises(ValueError, match="no per-step score"):
+        envs.Discounted(ENV, 0.9)
+    with pytest.raises(ValueError, match="final_sum"):
+        envs.Discounted(envs.make("cancer", preference="survival")[0], 0.9)
+
+
+def test_myopic_teacher_reads_the_discounted_sums_and_equal_the_undiscounted():
+    import envs
+    from envs.cancer import CancerOutcome
+    from envs.myopic import DiscountedOutcome
+
+    cancer, params = envs.make("cancer")
+    wrapped = envs.Discounted(cancer, 0.8)
+    rng = np.random.default_rng(4)
+    n = 3000
+    final = rng.uniform(0.0, 3.0, size=(2, n)).astype(np.float32)
+    disc = rng.uniform(-2.0, 2.0, size=(2, n)).astype(np.float32)
+
+    def outcome(i):
+        return DiscountedOutcome(CancerOutcome(jnp.ones(n, bool), jnp.full(n, 12, jnp.int32),
+                                               jnp.asarray(final[i])), jnp.asarray(disc[i]))
+
+    keys = jax.random.split(jax.random.key(9), n)
+    u = np.asarray(jax.vmap(lambda k: jax.random.uniform(k, (2,)))(keys), np.float64)
+    names = {YES: "y", NO: "n", EQUAL: "e", SKIP: "s"}
+    for settings in (dict(beta=None, eps=0.0, equal=0.0), dict(beta=0.5, eps=0.1, equal=0.1)):
+        teacher = teachers.SimTeacher(wrapped, gamma=0.8, **settings)
+        codes = np.asarray(jax.jit(jax.vmap(teacher))(keys, outcome(0), outcome(1)))
+        checked = 0
+        for i in range(n):
+            s_new, s_best = -float(final[0, i]), -float(final[1, i])
+            m_new, m_best = float(disc[0, i]), float(disc[1, i])
+            if abs(abs(s_new - s_best) - settings["equal"]) < 1e-5 or abs(m_new - m_best) < 1e-5:
+                continue
+            if settings["beta"] is not None and abs(
+                    u[i, 0] - 1 / (1 + math.exp(-(m_new - m_best) / settings["beta"]))) < 1e-5:
+                continue
+            # B-Pref: the rational/perfect label on the myopic sums, "equal" on the plain ones.
+            label = bpref_label(m_new, m_best, u[i, 0], u[i, 1], beta=settings["beta"],
+                                eps=settings["eps"], skip=None, equal=0.0)
+            if abs(s_new - s_best) < settings["equal"]:
+                label = "e"
+            assert names[int(codes[i])] == label, i
+            checked += 1
+        assert checked > 2900
+    with pytest.raises(ValueError, match="wrap the env"):
+        teachers.Myopic(cancer, 0.8)
+    with pytest.raises(ValueError, match="same"):
+        teachers.Myopic(wrapped, 0.9)
+    assert teachers.env_for("gamma=0.8,eps=0.1", cancer) == wrapped
+    assert teachers.env_for("eps=0.1", cancer) is cancer
+
+
+def test_april_learns_with_a_myopic_teacher_on_discounted_cancer():
+    import envs
+    from april_jax.evaluate import evaluate
+    from april_jax.policy import MLPPolicy
+
+    cancer, params = envs.make("cancer")
+    params = dataclasses.replace(params, noise_std=0.0)
+    wrapped = envs.Discounted(cancer, 0.9)
+    cfg = APRILConfig(es=ESConfig(budget=62))
+    res = april_jax.run(wrapped, cfg, key=0, runs=3, iterations=8, params=params,
+                        progress=False, expert=teachers.Myopic(wrapped, 0.9))
+    policy = MLPPolicy.for_env(cancer)
+    thetas = policy.init(jax.random.key(1), (500,))
+    random = float(np.mean(evaluate(cancer, policy, thetas, jax.random.key(0), params, 1).value))
+    assert res.value.shape == (3, 8)
+    assert res.value[:, -1].mean() < random, (res.value[:, -1], random)
