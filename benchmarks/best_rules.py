@@ -1,6 +1,7 @@
 """APRIL's two best rules side by side: ``last_winner`` against ``utility``, paired.
 
     python benchmarks/best_rules.py RESULTS [RESULTS ...] [--queries 5 10 20 30 40]
+        [--rule best|equal]
 
 Reads the robustness study's ``results.csv`` files (benchmarks/robustness.py,
 with and without ``--best utility``; several files are pooled), pairs each
@@ -8,7 +9,10 @@ setting ``X`` with ``X, best utility`` (same seeds, so run r of one is run r
 of the other) and prints, per pair and query count, the mean ± standard error
 of the best policy's true performance under each rule and of the paired
 difference utility − last_winner (lower is better for both, so a negative
-difference means ``utility`` helped), and how many runs differ at all.
+difference means ``utility`` helped), how many runs differ at all, and on
+mountain car the share of runs at the top under each rule. ``--rule equal``
+pairs ``X`` with ``X, equal tie`` instead (APRIL's "equal" rules, skip
+against tie).
 """
 
 from __future__ import annotations
@@ -22,9 +26,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from april_jax import report  # noqa: E402
+from april_jax import report, studies  # noqa: E402
 
-SUFFIX = ", best utility"
+SUFFIXES = {"best": (", best utility", "last_winner", "utility"),
+            "equal": (", equal tie", "skip", "tie")}
 
 
 def _mean_se(x: np.ndarray) -> str:
@@ -32,21 +37,31 @@ def _mean_se(x: np.ndarray) -> str:
     return f"{x.mean():.3g} ± {se:.2g}"
 
 
-def pairs(curves) -> list[tuple[report.Curve, report.Curve]]:
+def pairs(curves, suffix: str = SUFFIXES["best"][0]) -> list[tuple[report.Curve, report.Curve]]:
     by = {c.setting: c for c in curves}
     out = []
     for s, c in by.items():
-        if s.endswith(SUFFIX) and s[: -len(SUFFIX)] in by:
-            out.append((by[s[: -len(SUFFIX)]], c))
+        if s.endswith(suffix) and s[: -len(suffix)] in by:
+            out.append((by[s[: -len(suffix)]], c))
     return out
 
 
-def table(curves, queries) -> str:
-    found = pairs(curves)
+def _at_top(setting: str, x: np.ndarray) -> str:
+    if not setting.startswith("mountain_car"):
+        return ""
+    return f" {np.mean(x < studies.SUCCESS['mountain_car'][1]):.0%} |"
+
+
+def table(curves, queries, rule: str = "best") -> str:
+    suffix, first, second = SUFFIXES[rule]
+    found = pairs(curves, suffix)
     if not found:
-        raise SystemExit("best_rules: no setting has both rules (X and 'X, best utility')")
-    lines = ["| setting | queries | last_winner | utility | utility − last_winner | runs differing |",
-             "|---|---:|---|---|---|---:|"]
+        raise SystemExit(f"best_rules: no setting has both rules (X and 'X{suffix}')")
+    top = any(last.setting.startswith("mountain_car") for last, _ in found)
+    extra = f" {first} at the top | {second} at the top |" if top else ""
+    lines = [f"| setting | queries | {first} | {second} | {second} − {first} | runs differing |"
+             + extra,
+             "|---|---:|---|---|---|---:|" + ("---:|---:|" if top else "")]
     for last, util in found:
         if last.value.shape != util.value.shape:
             raise SystemExit(f"best_rules: {last.setting!r}: {last.value.shape} runs x queries "
@@ -55,8 +70,11 @@ def table(curves, queries) -> str:
             if not 1 <= q <= last.points:
                 raise SystemExit(f"best_rules: --queries {q} outside 1..{last.points}")
             a, b = last.value[:, q - 1], util.value[:, q - 1]
+            cells = (_at_top(last.setting, a) + _at_top(last.setting, b)) if top else ""
+            if top and not cells:
+                cells = " | |"
             lines.append(f"| {last.setting} | {q} | {_mean_se(a)} | {_mean_se(b)} | "
-                         f"{_mean_se(b - a)} | {int(np.sum(a != b))}/{len(a)} |")
+                         f"{_mean_se(b - a)} | {int(np.sum(a != b))}/{len(a)} |" + cells)
     return "\n".join(lines)
 
 
@@ -64,6 +82,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("results", nargs="+", help="results folders or results.csv files")
     ap.add_argument("--queries", type=int, nargs="+", default=[5, 10, 20, 30, 40])
+    ap.add_argument("--rule", choices=list(SUFFIXES), default="best",
+                    help="best: last_winner against utility; equal: skip against tie")
     args = ap.parse_args(argv)
     curves = []
     for path in args.results:
@@ -71,7 +91,7 @@ def main(argv=None) -> int:
         if not os.path.isfile(csv_path):
             ap.error(f"no results at {csv_path}")
         curves += report.read_csv(csv_path)
-    print(table(curves, args.queries))
+    print(table(curves, args.queries, args.rule))
     return 0
 
 
