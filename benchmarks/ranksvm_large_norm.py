@@ -4,19 +4,20 @@
 
 Issue 17's grid (t = 3–60 rows, D = 30–400 dimensions) plus two problems with
 many more rows than dimensions. Each problem is solved by ``ranksvm.solve``
-(default ``SolverConfig``: FISTA, then the exact active-set finish) in float32
-and, with ``jax_enable_x64``, in float64, and by cvxpy (Clarabel, float64) for
-F*. Printed per (t, D): solves that report ``converged`` out of the seeds, the
+(default ``SolverConfig``: FISTA, then the exact active-set finish, then, on a
+problem still unconverged, the D-space fallback) in float32 and, with
+``jax_enable_x64``, in float64, and by cvxpy (Clarabel, float64) for F*. Printed per (t, D): solves that report ``converged`` out of the seeds, the
 largest relative objective error |F − F*| / F* among all solves and among the
 converged ones, and whether any ``converged`` solve is off by more than the
 tolerance (it must never be: the record is honest either way).
 
 Then, for contrast, the cold behaviour-like problems of
 ``benchmarks/throughput_ranksvm.py`` (t = 40, D = 200, ``--cold`` of them):
-how many FISTA alone (``finish_rounds=0``) and FISTA with the finish
-(default) converge, and whether the two give identical solutions — when
-FISTA converges on every problem the finish never runs, and the cold
-speed figure measured before it existed stands.
+how many FISTA alone (``finish_rounds=0, fallback_steps=0``), FISTA with the
+finish (``fallback_steps=0``) and the default converge, and whether the three
+give identical solutions — when FISTA converges on every problem neither the
+finish nor the fallback runs, and the cold speed figure measured before they
+existed stands.
 """
 
 import argparse
@@ -89,17 +90,23 @@ def cold_problems(n: int) -> None:
     import throughput_ranksvm
     diffs = jnp.asarray(throughput_ranksvm.make_problems(np.random.default_rng(0), n, 40, 200, 41))
     mask = jnp.ones(diffs.shape[:2], bool)
+    configs = {
+        "FISTA alone (finish_rounds = 0, fallback_steps = 0)": ranksvm.SolverConfig(finish_rounds=0,
+                                                                                    fallback_steps=0),
+        "FISTA and the finish (fallback_steps = 0)": ranksvm.SolverConfig(fallback_steps=0),
+        "default (finish and fallback)": ranksvm.SolverConfig(),
+    }
     sols = {}
-    for rounds in (0, ranksvm.SolverConfig().finish_rounds):
-        cfg = ranksvm.SolverConfig(finish_rounds=rounds)
-        sols[rounds] = jax.jit(jax.vmap(lambda d, m: ranksvm.solve(d, m, C, config=cfg)))(diffs, mask)
+    for name, cfg in configs.items():
+        sols[name] = jax.jit(jax.vmap(lambda d, m, cfg=cfg: ranksvm.solve(d, m, C, config=cfg)))(diffs, mask)
     print(f"\ncold behaviour-like problems (throughput_ranksvm.py's, t = 40, D = 200), {n} of them:")
-    for rounds, sol in sols.items():
-        print(f"  finish_rounds = {rounds}: {int(sol.converged.sum())}/{n} converged, "
+    for name, sol in sols.items():
+        print(f"  {name}: {int(sol.converged.sum())}/{n} converged, "
               f"largest FISTA iterations {int(sol.iterations.max())}")
-    a, b = sols.values()
-    same = all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b) if x is not None)
-    print(f"  identical solutions with and without the finish: {same}")
+    first, *others = sols.values()
+    same = all(np.array_equal(np.asarray(x), np.asarray(y))
+               for other in others for x, y in zip(first, other) if x is not None)
+    print(f"  identical solutions in all three: {same}")
 
 
 if __name__ == "__main__":

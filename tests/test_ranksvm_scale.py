@@ -2,7 +2,10 @@
 
 A user's env with unnormalised sensorimotor vectors gives such rows. Before
 the exact active-set finish, float32 FISTA stopped at its cap on them
-(``converged=False``, objective off by up to 1.8e-2 relative).
+(``converged=False``, objective off by up to 1.8e-2 relative). With more rows
+than dimensions, not separable, FISTA and the finish stay unconverged (float64
+too when t ≫ D); the D-space fallback (``SolverConfig.fallback_steps``) then
+certifies them.
 """
 
 import numpy as np
@@ -30,9 +33,7 @@ def _rows(seed, t, d):
     return np.random.default_rng(seed).normal(0.0, 3.0, (t, d)).astype(np.float32)
 
 
-# t ≤ D: the float32 margins can be certified (see the module docstring of
-# ranksvm and benchmarks/ranksvm_large_norm.py for t > D, not separable, where
-# the solver reports converged=False, in float64 too when t ≫ D).
+# t ≤ D: FISTA and the finish certify these (t > D, not separable, below).
 CASES = [(3, 30), (10, 30), (30, 30), (30, 100), (60, 100), (30, 400), (60, 400)]
 
 
@@ -55,7 +56,7 @@ def test_finish_off_reproduces_the_failure():
     """With ``finish_rounds=0`` (FISTA alone) the t = 60, D = 400 problem stops unconverged."""
     rows = _rows(60 * 1000 + 400, 60, 400)
     sol = ranksvm.solve(jnp.asarray(rows), jnp.ones(60, bool), C,
-                        config=ranksvm.SolverConfig(finish_rounds=0))
+                        config=ranksvm.SolverConfig(finish_rounds=0, fallback_steps=0))
     assert not bool(sol.converged)
     assert float(sol.gap) > TOL * float(sol.objective)
 
@@ -78,16 +79,18 @@ def test_masked_rows_and_warm_start_on_large_norm_rows():
 
 @pytest.mark.parametrize("seed", [11, 12])
 def test_more_rows_than_dimensions_never_claims_a_wrong_optimum(seed):
-    """t > D, not separable: float32's margins round by more than the tolerance
-    allows (about eps·Σ|Q_ij α_j| ≈ 1e-2 here), and with more free rows than
-    dimensions the dual's solution is not unique. Converged or not, the
-    record is honest: ``converged`` implies the objective is within the
-    tolerance, and the gap bounds the error either way (float32 and float64)."""
+    """t > D, not separable, FISTA and the finish alone (``fallback_steps=0``):
+    float32's t-space margins round by more than the tolerance allows (about
+    eps·Σ|Q_ij α_j| ≈ 1e-2 here), and with more free rows than dimensions the
+    dual's solution is not unique. Converged or not, the record is honest:
+    ``converged`` implies the objective is within the tolerance, and the gap
+    bounds the error either way (float32 and float64)."""
     rows = _rows(seed, 60, 30)
     f_star, _ = _cvxpy(np.float64(rows))
+    config = ranksvm.SolverConfig(fallback_steps=0)
     with jax.enable_x64(True):
-        sol64 = ranksvm.solve(jnp.asarray(np.float64(rows)), jnp.ones(60, bool), C)
-    sol32 = ranksvm.solve(jnp.asarray(rows), jnp.ones(60, bool), C)
+        sol64 = ranksvm.solve(jnp.asarray(np.float64(rows)), jnp.ones(60, bool), C, config=config)
+    sol32 = ranksvm.solve(jnp.asarray(rows), jnp.ones(60, bool), C, config=config)
     # float32's slack: F's own rounding, C·Σ_i eps·Σ_j|Q_ij α_j| ≈ 1e-3·F here.
     for sol, slack in ((sol32, 1e-3), (sol64, 1e-9)):
         obj, gap = float(sol.objective), float(sol.gap)
@@ -95,6 +98,119 @@ def test_more_rows_than_dimensions_never_claims_a_wrong_optimum(seed):
             assert gap <= TOL * obj
         assert obj - f_star <= gap + slack * f_star
         assert f_star - float(sol.dual_objective) >= -slack * f_star
+
+
+# t > D, not separable: the D-space fallback's problems (issue 17).
+WIDE = [(60, 30, 0), (60, 30, 1), (100, 30, 0), (200, 50, 0)]
+
+
+def _check_against_cvxpy(sol, rows, f_star, w_star):
+    """``sol`` solves the real ``rows`` (the first ``len(rows)``; any others are masked)."""
+    t = len(rows)
+    obj, gap = float(sol.objective), float(sol.gap)
+    assert bool(sol.converged)
+    assert gap <= TOL * obj
+    assert abs(obj - f_star) <= TOL * f_star + 1e-6 * f_star
+    assert float(sol.dual_objective) <= f_star * (1 + 1e-6)
+    # The record describes its own w: F(w) and the margins, in D-space.
+    w = np.float64(sol.w)
+    assert abs(float(ranksvm.primal_objective(w, rows, np.ones(t, bool), C)) - obj) <= 1e-6 * obj
+    np.testing.assert_allclose(np.float64(sol.margins)[:t], rows @ w, rtol=1e-5, atol=1e-4)
+    alpha = np.float64(sol.alpha)[:t]
+    assert np.all((alpha >= 0) & (alpha <= C))
+    # F is 1-strongly convex: ‖w − w*‖ ≤ sqrt(2·(F(w) − F*)) ≤ sqrt(2·gap).
+    assert np.linalg.norm(w - w_star) <= np.sqrt(2 * gap) + 1e-4 * np.linalg.norm(w_star)
+
+
+@pytest.mark.parametrize("t,d,seed", WIDE)
+def test_more_rows_than_dimensions_converge_in_float32(t, d, seed):
+    rows = _rows(1000 * t + d + seed, t, d)
+    before = ranksvm.solve(jnp.asarray(rows), jnp.ones(t, bool), C,
+                           config=ranksvm.SolverConfig(fallback_steps=0))
+    assert not bool(before.converged)  # FISTA and the finish alone do not certify it
+    sol = ranksvm.solve(jnp.asarray(rows), jnp.ones(t, bool), C)
+    assert sol.objective.dtype == jnp.float32
+    assert int(sol.iterations) == int(before.iterations)  # FISTA's steps; the fallback's are not counted
+    _check_against_cvxpy(sol, np.float64(rows), *_cvxpy(np.float64(rows)))
+
+
+@pytest.mark.parametrize("t,d,seed", [(100, 30, 0), (200, 50, 0)])
+def test_more_rows_than_dimensions_converge_in_float64(t, d, seed):
+    """t ≫ D: FISTA and the finish stay unconverged in float64 too (the dual is
+    degenerate); the fallback reaches the tolerance."""
+    rows = np.float64(_rows(1000 * t + d + seed, t, d))
+    with jax.enable_x64(True):
+        x = jnp.asarray(rows)
+        before = ranksvm.solve(x, jnp.ones(t, bool), C, config=ranksvm.SolverConfig(fallback_steps=0))
+        sol = ranksvm.solve(x, jnp.ones(t, bool), C)
+        assert sol.objective.dtype == jnp.float64
+        assert not bool(before.converged)
+        _check_against_cvxpy(sol, rows, *_cvxpy(rows))
+
+
+def test_fallback_on_masked_rows_and_with_fewer_rows_than_dimensions():
+    """Masked rows (NaN) stay out of the fallback; with t ≤ D (forced: FISTA
+    capped, no finish) its t × t Newton system certifies the optimum too."""
+    rows = _rows(100_030, 100, 30)
+    bad = np.vstack([rows, np.full((12, 30), np.nan, np.float32)])
+    mask = np.arange(112) < 100
+    sol = ranksvm.solve(jnp.asarray(bad), jnp.asarray(mask), C)
+    _check_against_cvxpy(sol, np.float64(rows), *_cvxpy(np.float64(rows)))
+    assert np.all(np.asarray(sol.alpha)[100:] == 0) and np.all(np.asarray(sol.margins)[100:] == 0)
+    narrow = _rows(5, 20, 60)
+    capped = ranksvm.SolverConfig(max_iter=64, finish_rounds=0)
+    alone = ranksvm.solve(jnp.asarray(narrow), jnp.ones(20, bool), C,
+                          config=ranksvm.SolverConfig(max_iter=64, finish_rounds=0, fallback_steps=0))
+    assert not bool(alone.converged)
+    sol = ranksvm.solve(jnp.asarray(narrow), jnp.ones(20, bool), C, config=capped)
+    _check_against_cvxpy(sol, np.float64(narrow), *_cvxpy(np.float64(narrow)))
+
+
+def test_fallback_leaves_converged_problems_bit_for_bit():
+    """A problem FISTA converges keeps its solution bit for bit, alone and in a
+    vmapped batch beside a problem that needs the fallback."""
+    rng = np.random.default_rng(0)
+    easy = rng.dirichlet(np.ones(30), (60, 2)).astype(np.float32)
+    easy = easy[:, 0] - easy[:, 1]  # behaviour-like rows: differences on the simplex
+    hard = _rows(60_030, 60, 30)
+    batch = jnp.asarray(np.stack([easy, hard, 0.5 * easy]))
+    mask = jnp.ones((3, 60), bool)
+    off = ranksvm.SolverConfig(fallback_steps=0)
+    for args in ((jnp.asarray(easy), mask[0]),):
+        a, b = ranksvm.solve(*args, C), ranksvm.solve(*args, C, config=off)
+        assert bool(a.converged)
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    on = jax.vmap(lambda d, m: ranksvm.solve(d, m, C))(batch, mask)
+    alone = jax.vmap(lambda d, m: ranksvm.solve(d, m, C, config=off))(batch, mask)
+    assert np.asarray(on.converged).tolist() == [True, True, True]
+    assert np.asarray(alone.converged).tolist() == [True, False, True]
+    for x, y in zip(on, alone):
+        np.testing.assert_array_equal(np.asarray(x)[[0, 2]], np.asarray(y)[[0, 2]])
+
+
+def test_fallback_vmap_equals_loop_and_jit_equals_no_jit():
+    problems = [_rows(60_030, 60, 30), _rows(60_031, 60, 30), _rows(9, 60, 30)]
+    mask = jnp.ones(60, bool)
+    cs = jnp.asarray([100.0, 100.0, 20.0])
+    batched = jax.vmap(ranksvm.solve)(jnp.asarray(np.stack(problems)), jnp.ones((3, 60), bool), cs)
+    for i, rows in enumerate(problems):
+        single = ranksvm.solve(jnp.asarray(rows), mask, cs[i])
+        assert bool(single.converged) and bool(batched.converged[i])
+        np.testing.assert_allclose(float(batched.objective[i]), float(single.objective), rtol=TOL)
+        np.testing.assert_allclose(np.asarray(batched.w[i]), np.asarray(single.w), rtol=1e-3, atol=1e-3)
+    # Eagerly (every loop a Python loop) on a small problem that needs the fallback.
+    rows = jnp.asarray(_rows(5, 16, 6))
+    cfg = ranksvm.SolverConfig(max_iter=64, finish_rounds=0)
+    assert not bool(ranksvm.solve(rows, jnp.ones(16, bool), C,
+                                  config=ranksvm.SolverConfig(max_iter=64, finish_rounds=0,
+                                                              fallback_steps=0)).converged)
+    jitted = jax.jit(lambda r: ranksvm.solve(r, jnp.ones(16, bool), C, config=cfg))(rows)
+    with jax.disable_jit():
+        eager = ranksvm.solve(rows, jnp.ones(16, bool), C, config=cfg)
+    assert bool(jitted.converged) and bool(eager.converged)
+    np.testing.assert_allclose(float(eager.objective), float(jitted.objective), rtol=TOL)
+    np.testing.assert_allclose(np.asarray(eager.w), np.asarray(jitted.w), rtol=1e-3, atol=1e-3)
 
 
 @pytest.mark.parametrize("warm", ranksvm.WARM_STARTS)
@@ -119,3 +235,12 @@ def test_finish_rounds_is_validated():
         ranksvm.SolverConfig(finish_rounds=-1)
     with pytest.raises(ValueError, match="finish_rounds"):
         ranksvm.SolverConfig(finish_rounds=1.5)
+
+
+def test_fallback_steps_is_validated():
+    with pytest.raises(ValueError, match="fallback_steps must be an int >= 0"):
+        ranksvm.SolverConfig(fallback_steps=-1)
+    for bad in (2.0, True, "40"):
+        with pytest.raises(ValueError, match="SolverConfig.fallback_steps"):
+            ranksvm.SolverConfig(fallback_steps=bad)
+    assert ranksvm.SolverConfig(fallback_steps=0).fallback_steps == 0
