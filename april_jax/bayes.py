@@ -14,9 +14,11 @@ Bradley–Terry (logistic) comparisons and the prior is an isotropic Gaussian::
     P(winner_i ≻ loser_i | w) = σ(⟨w, d_i⟩ / s),       w ~ N(0, σ_p² I)
 
 with ``s`` the ``temperature`` and ``σ_p`` the ``prior_scale``. Logistic
-rather than probit: it is the rational teacher's own answer model
-(:class:`april_jax.loop.RationalExpert`, B-Pref's ``SimTeacher``), and it is
-log-concave, so Newton's method on the MAP needs no line search in practice.
+rather than probit: it is the answer model of the fallible teachers
+(:class:`april_jax.loop.BoltzmannExpert`, B-Pref's ``SimTeacher`` in
+:mod:`april_jax.teachers`), on the utility instead of the env's score, and it
+is log-concave, so Newton's method on the MAP needs no line search in practice
+(tests/test_eubo.py: converged in 20 steps up to σ_p / s = 60).
 Only the ratio ``σ_p / s`` changes which candidate a criterion prefers:
 scaling both by c scales ``w``, EUBO and every Thompson value by c.
 
