@@ -289,8 +289,8 @@ class _listening:
 class _Reporting(APRILMethod):
     """:class:`APRILMethod` whose self-training fitness reports each call to the host."""
 
-    def _fitness(self, arch, params):
-        inner = super()._fitness(arch, params)
+    def _fitness(self, arch, params, draw_keys=None):
+        inner = super()._fitness(arch, params, draw_keys)
 
         def fitness(thetas, keys):
             value, aux = inner(thetas, keys)

@@ -204,10 +204,9 @@ class APRILConfig:
         underflow far below the best; the recorded ``fitness`` is in these
         units); ``"thompson"`` by ``⟨w̃, u⟩`` for one posterior draw per run
         per query, shared by the whole self-training search. Its key is
-        derived from the run's archive (its first policy's parameters and the
-        count of demonstrations), so it is fixed within a search, differs
-        between runs and queries, and is reproduced by the same seed; a query
-        whose answer adds nothing (a skip) leaves the next draw unchanged.
+        ``fold_in(k_es, 21)``, ``k_es`` the run's self-training key of the
+        query, so it is fixed within a search, differs between runs and
+        queries (a skip included), and is reproduced by the same seed.
       C: RankSVM soft-margin weight (100).
       eps: ε of the sensorimotor clusters (0.5).
       num_trajectories: K per self-training candidate; None = 11 for a
@@ -499,8 +498,11 @@ class APRILMethod:
             sigma=jnp.zeros((chains,), jnp.float32), unconverged=jnp.int32(0),
             nonfinite=_nonfinite(sm, valid))
 
-    def _fitness(self, arch, params):
-        """The batched self-training criterion: thetas (R, M, n), keys (R,) → (R, M)."""
+    def _fitness(self, arch, params, draw_keys=None):
+        """The batched self-training criterion: thetas (R, M, n), keys (R,) → (R, M).
+
+        ``draw_keys`` (R,): each run's key of Thompson's posterior draw, fixed
+        for the whole search (``criterion="thompson"`` only)."""
         k = self.num_trajectories
         cfg = self.config
         if cfg.criterion in ("eubo", "thompson"):
@@ -509,14 +511,9 @@ class APRILMethod:
             # Once per query, outside the search: the posterior and (Thompson)
             # each run's draw key, fixed for the whole search.
             posterior = jax.vmap(bayes.laplace)(arch.ranking)
-
-            def draw_key(a):
-                key = jax.random.key(21)
-                for b in jax.lax.bitcast_convert_type(a.theta[0, :4], jnp.uint32):
-                    key = jax.random.fold_in(key, b)
-                return jax.random.fold_in(key, a.ranking.count)
-
-            draw_keys = jax.vmap(draw_key)(arch)
+            if cfg.criterion == "thompson" and draw_keys is None:
+                raise ValueError("APRILMethod._fitness: criterion 'thompson' needs draw_keys, "
+                                 "one key per run for the search's posterior draw")
 
         def fitness(thetas, keys):
             crn = cfg.common_random_numbers
@@ -600,11 +597,14 @@ class APRILMethod:
         keys = jax.vmap(lambda kk: jax.random.split(kk, 3))(state.key)
         key, k_es, k_demo = keys[:, 0], keys[:, 1], keys[:, 2]
         best = jax.vmap(lambda a: a.best_theta)(arch)
+        draw_keys = None
+        if self.config.criterion == "thompson":
+            draw_keys = jax.vmap(lambda kk: jax.random.fold_in(kk, 21))(k_es)
+        fitness = self._fitness(arch, params, draw_keys)
         if self.config.optimizer == "cmaes":
-            es = self._cmaes_search(self._fitness(arch, params), best, k_es)
+            es = self._cmaes_search(fitness, best, k_es)
         else:
-            es = one_plus_lambda_batch(self._fitness(arch, params), best, k_es, self.config.es,
-                                       has_aux=True)
+            es = one_plus_lambda_batch(fitness, best, k_es, self.config.es, has_aux=True)
         beh, outcome, sm, valid = jax.vmap(self._demonstrate_one, in_axes=(0, 0, 0, None))(
             arch.clusters, es.theta, k_demo, params)
         return Proposal(theta=es.theta, behaviour=beh, outcome=outcome, trajectory_sm=sm,
