@@ -12,8 +12,24 @@ hit-and-run samples of the version space, ``april_jax.version_space``), Random,
 Max-Coord (largest L∞ norm, without replacement). Runs are batched with vmap;
 the iteration is jitted once per (method, dimension).
 
+EUBO and Thompson (issue 21, ``april_jax.bayes``; not in the default
+``--methods``, run them with ``--methods EUBO Thompson --resume`` onto the same
+``--out``): each iteration fits the Laplace posterior N(μ, Σ) of the run's
+ranking once (logistic comparisons, Gaussian prior, bayes' default σ_p = 1
+and s = 0.1: a tiny d = 10 pilot of σ_p / s = 3.3, 10, 33, 100 found the
+default ratio 10 no worse than the others for these unit vectors, so there
+is no flag for them). EUBO picks the unqueried point of largest E[max(⟨w, u⟩, ⟨w, u_best⟩)]
+in closed form, ranked by its ``log_improvement`` (no float32 ties far below
+the best). Thompson draws one w̃ from the posterior, its key the run's key
+of that iteration (the same chain of splits as Random's), and picks the
+unqueried point of largest ⟨w̃, u⟩. Same w*, pool and first point per run as
+the others. With ``--resume`` the results.csv, timing.json, figure and tables
+also keep the other methods' finished parts already in ``OUT/partial/`` (same
+settings), so the new methods join a finished study.
+
     python benchmarks/fig1_artificial.py                       # the full study
     python benchmarks/fig1_artificial.py --dims 10 --runs 11 --iterations 30
+    python benchmarks/fig1_artificial.py --methods EUBO Thompson --resume   # issue 21's two
 
 Writes ``OUT/results.csv`` (tidy: ``method,dim,run,iteration,value,rescaled``,
 iteration = comparisons made so far, from 1; rescaled = the value rescaled by
@@ -44,6 +60,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from april_jax import archive as A  # noqa: E402
+from april_jax import bayes  # noqa: E402
 from april_jax import criteria  # noqa: E402
 from april_jax import version_space as V  # noqa: E402
 from april_jax import report  # noqa: E402
@@ -51,6 +68,10 @@ from april_jax import report  # noqa: E402
 import tables  # noqa: E402  (benchmarks/tables.py: the tables, generated from results.csv)
 
 METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
+"""The paper's criteria: the default ``--methods``."""
+BAYES_METHODS = ("EUBO", "Thompson")
+"""Issue 21's Bayesian criteria (``april_jax.bayes``), by ``--methods``."""
+ALL_METHODS = METHODS + BAYES_METHODS
 POOL_SIZE = 1000
 
 
@@ -86,6 +107,13 @@ def init_state(key, pool, iterations, num_samples, with_samples):
                     first.astype(jnp.int32), samples, k_run)
 
 
+def _pick(scores, queried):
+    """The unqueried index of largest score; NaN and ±inf scores rank lowest but above queried ones."""
+    low = jnp.finfo(scores.dtype).min
+    scores = jnp.where(jnp.isfinite(scores), scores, low)
+    return jnp.argmax(jnp.where(queried, -jnp.inf, scores)).astype(jnp.int32)
+
+
 def make_step(method, sampler, warm="path"):
     """One comparison for one run: choose, ask the expert, update."""
 
@@ -103,6 +131,14 @@ def make_step(method, sampler, warm="path"):
             idx = V.select_eeus(samples, pool, u_best, state.queried)
         elif method == "Random":
             idx = V.select_random(k_sel, state.queried)
+        elif method == "EUBO":
+            post = bayes.laplace(state.ranking)  # once per iteration, shared by the pool
+            scores = bayes.eubo(state.ranking, pool[:, None, :], posterior=post).log_improvement
+            idx = _pick(scores, state.queried)
+        elif method == "Thompson":
+            post = bayes.laplace(state.ranking)
+            idx = _pick(bayes.thompson(state.ranking, pool[:, None, :], k_sel, posterior=post),
+                        state.queried)
         else:
             idx = V.select_max_coord(pool, state.queried)
         u = pool[idx]
@@ -256,7 +292,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="results/fig1")
     ap.add_argument("--pool", choices=["l1", "simplex"], default="l1")
-    ap.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
+    ap.add_argument("--methods", nargs="+", choices=ALL_METHODS, default=list(METHODS),
+                    help=f"default: the paper's {' '.join(METHODS)}; also {' '.join(BAYES_METHODS)} (issue 21)")
     ap.add_argument("--warm", choices=["path", "archive"], default="path",
                     help="AEUS pair solves: the active-set path (default) or FISTA from the archive's solution")
     ap.add_argument("--devices", type=int, default=os.cpu_count() or 1,
@@ -289,9 +326,22 @@ def main(argv=None):
                 todo.append((method, dim))
             else:
                 results[(method, dim)], timing[(method, dim)] = done
+    extra = []  # other methods' finished parts, kept in the outputs with --resume
     if args.resume:
         print(f"--resume: {len(results)} of {len(results) + len(todo)} (method, dimension) parts "
               f"already in {os.path.join(args.out, 'partial')}", file=sys.stderr)
+        for method in ALL_METHODS:
+            if method in args.methods:
+                continue
+            parts = {d: load_partial(args.out, method, d, settings) for d in args.dims}
+            if all(p is not None for p in parts.values()):
+                extra.append(method)
+                for d, (res, sec) in parts.items():
+                    results[(method, d)], timing[(method, d)] = res, sec
+        if extra:
+            print(f"--resume: also keeping {' '.join(extra)} from {os.path.join(args.out, 'partial')}",
+                  file=sys.stderr)
+    methods = list(args.methods) + extra
     tick, close = _progress(len(todo) * args.iterations)
     for method, dim in todo:
         keys = jax.random.split(jax.random.fold_in(jax.random.key(args.seed), dim), args.runs)
@@ -301,7 +351,7 @@ def main(argv=None):
         save_partial(args.out, method, dim, *results[(method, dim)], timing[(method, dim)], settings)
     close()
     wall = time.perf_counter() - t_start
-    results = {(m, d): results[(m, d)] for d in args.dims for m in args.methods}  # table order
+    results = {(m, d): results[(m, d)] for d in args.dims for m in methods}  # table order
 
     rows = []
     for (method, dim), (v, _) in results.items():
@@ -314,7 +364,7 @@ def main(argv=None):
         {"parts": [[m, d, round(timing[(m, d)], 1)] for (m, d) in results], "wall_s": round(wall, 1),
          "devices": len(jax.devices()), "cpus": os.cpu_count()}, indent=1) + "\n")
     try:
-        plot(os.path.join(args.out, "fig1.png"), results, args.dims, args.methods)
+        plot(os.path.join(args.out, "fig1.png"), results, args.dims, methods)
         wrote_png = True
     except ImportError:
         wrote_png = False
@@ -324,7 +374,7 @@ def main(argv=None):
     print(f"\nFig. 1 reproduction: pool {args.pool}, {args.runs} runs, {args.iterations} comparisons, seed {args.seed}")
     print("mean of (⟨u_best, w*⟩ − pool min) / (pool max − pool min), ± standard error, after n comparisons\n")
     print(tables.fig1_summary_table(written))
-    if set(args.methods) == set(METHODS):
+    if set(METHODS) <= set(methods):
         print("\nThe paper's claims, as paired differences of the rescaled values (mean ± s.e. over runs):")
         print("  AEUS − eEUS near 0 at every d (AEUS approximates EUS), AEUS degrading gracefully with d;")
         print("  AEUS − Random shrinking as d grows (Random catches up);")

@@ -135,7 +135,9 @@ def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None =
 #: range, (value − min) / (max − min) over the pool.
 FIG1_COLUMNS = ("method", "dim", "run", "iteration", "value", "rescaled")
 
-FIG1_METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
+FIG1_METHODS = ("AEUS", "eEUS", "Random", "Max-Coord", "EUBO", "Thompson")
+"""The tables' method order: the paper's four, then issue 21's (which may be absent)."""
+_FIG1_CLAIMS = FIG1_METHODS[:4]  # the paper's readings need its four criteria
 
 
 class Fig1(NamedTuple):
@@ -223,10 +225,10 @@ def fig1_summary_table(fig1: Fig1, marks: Sequence[int] | None = None) -> str:
 def fig1_claims_table(fig1: Fig1) -> str:
     """The paper's three readings of Fig. 1 as paired differences (every method
     sees the same w*, pool and first point in a run) of the rescaled values,
-    mean ± standard error over the runs. Needs all four methods."""
+    mean ± standard error over the runs. Needs the paper's four methods (others may be there too)."""
     dims, methods = _fig1_order(fig1)
-    if set(methods) != set(FIG1_METHODS):
-        raise ValueError(f"tables: the claims table needs {FIG1_METHODS}, the results have {methods}")
+    if not set(_FIG1_CLAIMS) <= set(methods):
+        raise ValueError(f"tables: the claims table needs {_FIG1_CLAIMS}, the results have {methods}")
     its = min(v.shape[1] for v in fig1.rescaled.values())
     early = min(10, its)
     marks = sorted({early, min(30, its), its})
