@@ -178,6 +178,11 @@ def run_method(method, dim, args, keys, progress):
         # One run at a time, each through the solver's work queue: 7x faster
         # than vmapped chunks over runs (most pair problems converge at once).
         local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p))  # noqa: E731
+    elif method in ("EUBO", "Thompson"):
+        # One run at a time as well: vmapped, the Laplace fit's batched
+        # Cholesky inside shard_map stalled on two host devices (as the batched
+        # eigendecomposition of CMA-ES did in the loop).
+        local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p))  # noqa: E731
     else:
         local = jax.vmap(one)
     if len(devices) > 1:
