@@ -510,7 +510,9 @@ class APRILMethod:
 
             # Once per query, outside the search: the posterior and (Thompson)
             # each run's draw key, fixed for the whole search.
-            posterior = jax.vmap(bayes.laplace)(arch.ranking)
+            # One run at a time: a vmapped (batched) Cholesky inside shard_map can
+            # stall on two host devices (as the eigendecomposition of CMA-ES did).
+            posterior = jax.lax.map(bayes.laplace, arch.ranking)
             if cfg.criterion == "thompson" and draw_keys is None:
                 raise ValueError("APRILMethod._fitness: criterion 'thompson' needs draw_keys, "
                                  "one key per run for the search's posterior draw")
