@@ -5,6 +5,7 @@
               --runs R --iterations T [--noise S] [--target T --robots N] [--seed N]
               --out DIR [--resume]
               [--budget B] [--no-progress] [--expert SPEC] [--best RULE] [--equal RULE]
+              [--criterion {aeus,eubo,thompson,utility}]
     april reproduce [--quick] [--runs R] [--iterations T] [--out DIR] [--resume]
 
 ``run`` drives one method for R independent runs (checkpointed after every
@@ -214,8 +215,8 @@ def _run(args) -> int:
         params = dataclasses.replace(params, noise_std=args.noise)
     setting = (f"{params.noise_std:g}" if args.env == "cancer"
                else env.target if args.env == "swarm" else args.env)
-    april_options = {k: v for k, v in (("best", args.best), ("equal", args.equal))
-                     if v is not None}
+    april_options = {k: v for k, v in (("best", args.best), ("equal", args.equal),
+                                       ("criterion", args.criterion)) if v is not None}
     if args.expert is not None or april_options:
         if args.method not in ("april", "april-utility"):
             given = ["--expert"] * (args.expert is not None) + [f"--{k}" for k in april_options]
@@ -231,6 +232,8 @@ def _run(args) -> int:
                 print(f"april run: {err}", file=sys.stderr)
                 return 2
             setting = f"{setting} {args.expert}"
+        if args.criterion is not None:
+            setting = f"{setting} {args.criterion}"
     _compile_cache()
     curve, seconds = studies.run_method(
         args.method, env, params, setting, runs=args.runs, points=args.iterations,
@@ -489,7 +492,7 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--out", default="results")
 
     from april_jax import studies as studies_mod
-    from april_jax.loop import BEST_RULES, EQUAL_RULES
+    from april_jax.loop import BEST_RULES, CRITERIA, EQUAL_RULES
     from april_jax.studies import METHODS
 
     run = sub.add_parser("run", help="R independent runs of one method; results.csv and a table")
@@ -521,6 +524,9 @@ def main(argv: list[str] | None = None) -> int:
                           "or utility (highest learned utility)")
     run.add_argument("--equal", default=None, choices=list(EQUAL_RULES),
                      help="APRIL: what an 'equal' answer does, skip (default) or tie")
+    run.add_argument("--criterion", default=None, choices=list(CRITERIA),
+                     help="APRIL: the self-training criterion, aeus (default, the paper's), "
+                          "eubo, thompson or utility")
     run.add_argument("--out", required=True)
     run.add_argument("--resume", action="store_true")
     run.add_argument("--no-progress", action="store_true")

@@ -69,7 +69,8 @@ def success_threshold(env: Any) -> tuple[str, float]:
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
                 sigma0: float | None = None, irl_config: Any = None, expert: Any = None,
                 capacity: int | None = None, irl_budget: int | None = None,
-                best: str | None = None, equal: str | None = None) -> Any:
+                best: str | None = None, equal: str | None = None,
+                criterion: str | None = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
@@ -80,19 +81,21 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     strongest honest IRL (default ``budget``; ``irl``, SPEC §6's reading,
     always uses ``budget``), ``best`` APRIL's best rule
     (:data:`april_jax.loop.BEST_RULES`; default ``APRILConfig``'s), ``equal``
-    what APRIL does with an "equal" answer (:data:`april_jax.loop.EQUAL_RULES`).
+    what APRIL does with an "equal" answer (:data:`april_jax.loop.EQUAL_RULES`),
+    ``criterion`` APRIL's self-training criterion (:data:`april_jax.loop.CRITERIA`;
+    default ``"aeus"``, ``"utility"`` for ``april-utility``).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
     if expert is not None and name not in ("april", "april-utility"):
         raise ValueError(f"make_method: expert applies to APRIL only, not {name!r}")
-    for opt, value in (("best", best), ("equal", equal)):
+    for opt, value in (("best", best), ("equal", equal), ("criterion", criterion)):
         if value is not None and name not in ("april", "april-utility"):
             raise ValueError(f"make_method: {opt} applies to APRIL only, not {name!r}")
     policy = MLPPolicy.for_env(env)
     es = ESConfig(budget=budget, sigma0=sigma0)
     if name in ("april", "april-utility"):
-        crit = "aeus" if name == "april" else "utility"
+        crit = criterion or ("aeus" if name == "april" else "utility")
         cap = {} if capacity is None else {"cluster_capacity": capacity}
         if best is not None:
             cap["best"] = best

@@ -86,6 +86,11 @@ def test_run_rejects_bad_arguments(tmp_path, capsys):
     with pytest.raises(SystemExit):
         cli.main(base + ["--best", "first"])
     assert "invalid choice: 'first'" in capsys.readouterr().err
+    assert cli.main(irl + ["--criterion", "eubo"]) == 2
+    assert "--criterion apply to APRIL only" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.main(base + ["--criterion", "ei"])
+    assert "invalid choice: 'ei'" in capsys.readouterr().err
 
 
 def test_run_with_a_teacher_on_the_tiny_budget(tmp_path, capsys, monkeypatch):
