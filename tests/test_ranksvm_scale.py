@@ -166,9 +166,25 @@ def test_fallback_on_masked_rows_and_with_fewer_rows_than_dimensions():
     _check_against_cvxpy(sol, np.float64(narrow), *_cvxpy(np.float64(narrow)))
 
 
-def test_fallback_leaves_converged_problems_bit_for_bit():
-    """A problem FISTA converges keeps its solution bit for bit, alone and in a
-    vmapped batch beside a problem that needs the fallback."""
+def _assert_same_solution(x, y):
+    """The fallback on and off are two differently compiled programs: XLA may fuse
+    and order their reductions differently (and does, with the CPU's vector width),
+    so equal maths gives results a few float32 ulps apart (8e-8 relative was seen on
+    an AMD EPYC). 64 ulps of float32 (64 * 1.19e-7 = 7.6e-6) relative to the
+    quantity's scale admits that reordering over the 60-term sums here and still
+    fails on any real change of solution (which moves the objective by far more)."""
+    x, y = np.asarray(x), np.asarray(y)
+    if x.dtype == bool or np.issubdtype(x.dtype, np.integer):
+        np.testing.assert_array_equal(x, y)
+        return
+    eps = np.finfo(np.float32).eps
+    scale = max(float(np.max(np.abs(y), initial=0.0)), 1.0)
+    np.testing.assert_allclose(x, y, rtol=64 * eps, atol=64 * eps * scale)
+
+
+def test_fallback_leaves_converged_problems_unchanged():
+    """A problem FISTA converges keeps its solution (to float32 reordering), alone
+    and in a vmapped batch beside a problem that needs the fallback."""
     rng = np.random.default_rng(0)
     easy = rng.dirichlet(np.ones(30), (60, 2)).astype(np.float32)
     easy = easy[:, 0] - easy[:, 1]  # behaviour-like rows: differences on the simplex
@@ -180,13 +196,13 @@ def test_fallback_leaves_converged_problems_bit_for_bit():
         a, b = ranksvm.solve(*args, C), ranksvm.solve(*args, C, config=off)
         assert bool(a.converged)
         for x, y in zip(a, b):
-            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+            _assert_same_solution(x, y)
     on = jax.vmap(lambda d, m: ranksvm.solve(d, m, C))(batch, mask)
     alone = jax.vmap(lambda d, m: ranksvm.solve(d, m, C, config=off))(batch, mask)
     assert np.asarray(on.converged).tolist() == [True, True, True]
     assert np.asarray(alone.converged).tolist() == [True, False, True]
     for x, y in zip(on, alone):
-        np.testing.assert_array_equal(np.asarray(x)[[0, 2]], np.asarray(y)[[0, 2]])
+        _assert_same_solution(np.asarray(x)[[0, 2]], np.asarray(y)[[0, 2]])
 
 
 def test_fallback_vmap_equals_loop_and_jit_equals_no_jit():
