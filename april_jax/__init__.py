@@ -31,12 +31,21 @@ Environments live in the sibling package ``envs`` (``envs.make(name, **options)`
 ``mountain_car``, ``cancer``, ``swarm``).
 """
 
-from april_jax import archive, behaviour, cmaes, criteria, es, evaluate, irl, loop, ranksvm, reference
+from april_jax.ranking import archive
+from april_jax.core import behaviour
+from april_jax.methods import cmaes
+from april_jax.ranking import criteria
+from april_jax.core import es
+from april_jax.core import evaluate
+from april_jax.methods import irl
+from april_jax.methods import loop
+from april_jax.ranking import ranksvm
+from april_jax.methods import reference
 from april_jax.driver import Results, drive, run
-from april_jax.loop import APRILConfig, APRILMethod, BoltzmannExpert, EmulatedExpert, NoisyExpert
-from april_jax.teachers import Equal, Mistake, Myopic, Rational, SimTeacher, Skip
-from april_jax.policy import BatchWeights, MLPPolicy, MLPWeights
-from april_jax.rollout import Trajectory, rollout, rollout_jit
+from april_jax.methods.loop import APRILConfig, APRILMethod, BoltzmannExpert, EmulatedExpert, NoisyExpert
+from april_jax.methods.experts import Equal, Mistake, Myopic, Rational, SimTeacher, Skip
+from april_jax.core.policy import BatchWeights, MLPPolicy, MLPWeights
+from april_jax.core.rollout import Trajectory, rollout, rollout_jit
 
 __version__ = "0.1.0"
 

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from april_jax._checks import check_positive_int
-from april_jax.evaluate import Performance
+from april_jax.core.evaluate import Performance
 
 __all__ = ["Progress", "Results", "drive", "init_distributed", "load_checkpoint", "run",
            "save_checkpoint", "trace_count"]
@@ -105,7 +105,7 @@ class Results(NamedTuple):
         return np.asarray(self._archives("best_theta").best_theta)
 
     def archive(self, r: int) -> Any:
-        """Run ``r``'s :class:`~april_jax.archive.Archive`, unbatched (``0 ≤ r < R``)."""
+        """Run ``r``'s :class:`~april_jax.ranking.archive.Archive`, unbatched (``0 ≤ r < R``)."""
         batched = self._archives("archive")
         runs = self.value.shape[0]
         if isinstance(r, (bool, np.bool_)) or not isinstance(r, (int, np.integer)) or not 0 <= r < runs:
@@ -426,7 +426,7 @@ def run(env: Any, config: Any = None, key: jax.Array | int = 0, *, runs: int = 1
     Args:
       env: an env following the ``envs`` contract (``envs.make(name)[0]`` or
         your own).
-      config: :class:`april_jax.loop.APRILConfig` (default: SPEC defaults).
+      config: :class:`april_jax.methods.loop.APRILConfig` (default: SPEC defaults).
       key: a PRNG key or an int seed.
       runs, iterations: R runs × T queries.
       params: the env's params (default ``env.default_params()``).
@@ -441,8 +441,8 @@ def run(env: Any, config: Any = None, key: jax.Array | int = 0, *, runs: int = 1
       run's archive, stacked; ``results.archive(r)`` is run r's alone and
       ``results.best_theta`` the (R, n) best policies).
     """
-    from april_jax.loop import APRILConfig, APRILMethod
-    from april_jax.policy import MLPPolicy
+    from april_jax.methods.loop import APRILConfig, APRILMethod
+    from april_jax.core.policy import MLPPolicy
 
     check_positive_int("runs", runs, "run")
     check_positive_int("iterations", iterations, "run")

@@ -40,13 +40,13 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax import report  # noqa: E402
-from april_jax.cli import _compile_cache  # noqa: E402
+from april_jax.studies import report  # noqa: E402
+from april_jax.cli.main import _compile_cache  # noqa: E402
 from april_jax.driver import drive  # noqa: E402
-from april_jax.es import ESConfig  # noqa: E402
-from april_jax.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
-from april_jax.studies import SUCCESS  # noqa: E402
+from april_jax.core.es import ESConfig  # noqa: E402
+from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
+from april_jax.studies.paper import SUCCESS  # noqa: E402
 
 VARIANTS = {
     "default": ("APRIL (default)", APRILConfig()),
@@ -72,10 +72,10 @@ def method_for(variant, env, iterations):
     label, cfg = VARIANTS[variant]
     policy = MLPPolicy.for_env(env)
     if variant == "onebit":
-        from april_jax.cmaes import OneBitMethod
+        from april_jax.methods.cmaes import OneBitMethod
         return label, OneBitMethod.for_env(env, policy)
     if variant == "cmaes":
-        from april_jax.cmaes import CMAESMethod
+        from april_jax.methods.cmaes import CMAESMethod
         return label, CMAESMethod.for_env(env, policy)
     return label, APRILMethod(env, policy, iterations, cfg)
 

@@ -27,7 +27,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from april_jax import report, studies  # noqa: E402
+from april_jax.studies import report  # noqa: E402
+from april_jax.studies import paper as studies  # noqa: E402
 
 SUFFIXES = {"best": (", best utility", "last_winner", "utility"),
             "equal": (", equal tie", "skip", "tie"),

@@ -5,7 +5,7 @@
 
 Rolls out ``--candidates`` random policies × ``--trajectories`` trajectories (a
 tenth of the 220 self-training candidates × K = 11 of one APRIL query of one run) for the
-whole episode with each backend, through ``april_jax.rollout`` (the path APRIL
+whole episode with each backend, through ``april_jax.core.rollout`` (the path APRIL
 uses), and prints the compile time, the run time, the environment steps per
 second and the random policies' mean return (the backends' physics differ, so
 their returns do too).
@@ -22,8 +22,8 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
-from april_jax.rollout import rollout  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
+from april_jax.core.rollout import rollout  # noqa: E402
 
 
 def main(argv=None):

@@ -40,11 +40,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax.es import ESConfig  # noqa: E402
-from april_jax.evaluate import evaluate  # noqa: E402
-from april_jax.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
-from april_jax.report import write_text_atomic  # noqa: E402
+from april_jax.core.es import ESConfig  # noqa: E402
+from april_jax.core.evaluate import evaluate  # noqa: E402
+from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
+from april_jax.studies.report import write_text_atomic  # noqa: E402
 
 NO_DOSE = 0.1
 """A dose below this counts as none."""

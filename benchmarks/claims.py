@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import numpy as np  # noqa: E402
 
-from april_jax import report  # noqa: E402
+from april_jax.studies import report  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import tables  # noqa: E402
@@ -73,7 +73,7 @@ def _ref(env_name, noise=None):
         import dataclasses
 
         import envs
-        from april_jax.reference import load_reference
+        from april_jax.methods.reference import load_reference
         env, params = envs.make(env_name)
         if noise is not None:
             params = dataclasses.replace(params, noise_std=noise)

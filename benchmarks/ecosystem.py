@@ -15,7 +15,7 @@ return, and the curve records the true performance of the kept policy,
 evaluated as APRIL's is (the mean over 100 rollouts on a stochastic env,
 the same evaluation keys). The expert is the env's: the higher return wins.
 
-Writes, atomically (temporary file, fsync, rename; :mod:`april_jax.report`):
+Writes, atomically (temporary file, fsync, rename; :mod:`april_jax.studies.report`):
 
 * ``OUT/results.csv``: ``method,setting,run,iteration,value,length,return``
   (setting = the task; value = minus the return, lower is better as in every
@@ -52,7 +52,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import numpy as np  # noqa: E402
 
-from april_jax import report  # noqa: E402
+from april_jax.studies import report  # noqa: E402
 
 TASKS = ("gymnax:CartPole-v1", "gymnax:Acrobot-v1", "gymnax:Pendulum-v1",
          "gymnax:MountainCarContinuous-v0", "brax:inverted_pendulum")
@@ -97,14 +97,14 @@ def random_baseline(env, params, runs: int, points: int, seed: int,
     N(0, I); run r is shown ``points`` of them drawn with replacement, each rolled
     out once (the trajectory the expert sees); the kept one is replaced when the
     expert prefers the new trajectory; the curve is the kept policy's
-    performance under :func:`april_jax.evaluate.evaluate` with run r's
+    performance under :func:`april_jax.core.evaluate.evaluate` with run r's
     evaluation key (as the drive's methods: ``fold_in(key, r)`` of a fixed key).
     """
     import jax
 
-    from april_jax.evaluate import default_eval_rollouts, evaluate
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout_jit
+    from april_jax.core.evaluate import default_eval_rollouts, evaluate
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout_jit
 
     policy = MLPPolicy.for_env(env)
     pool = min(1000, runs * points) if pool is None else pool
@@ -134,7 +134,7 @@ def run_task(task: str, args) -> tuple[list[report.Curve], dict]:
     import jax
 
     import envs
-    from april_jax import studies
+    from april_jax.studies import paper as studies
     from april_jax.driver import drive
 
     env, params = envs.make(task)
@@ -180,8 +180,8 @@ def cluster_counts(task: str, eps_values=(0.5, 0.75, 1.0, 1.5), policies: int = 
     import jax
 
     import envs
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout_jit
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout_jit
 
     env, params = envs.make(task)
     policy = MLPPolicy.for_env(env)
@@ -425,7 +425,7 @@ def update_page(page: str, out: str) -> list[str]:
 
 
 def main(argv=None):
-    from april_jax import studies
+    from april_jax.studies import paper as studies
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
@@ -467,7 +467,7 @@ def main(argv=None):
             print(f"{task}: 41 random policies make " + ", ".join(
                 f"{n} clusters at eps {e:g}" for e, n in counts.items()))
         return 0
-    from april_jax.cli import _compile_cache
+    from april_jax.cli.main import _compile_cache
 
     _compile_cache()
     path = os.path.join(args.out, "results.csv")

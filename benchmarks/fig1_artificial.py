@@ -7,12 +7,12 @@ Laplace draws; ``--pool simplex``: Dirichlet(1), the ablation), a first point
 queried yet, the noiseless expert compares it with ``u_best`` using ``w*``, the
 constraint joins the archive, and the performance is ``⟨u_best, w*⟩``.
 
-Criteria: AEUS (Eq. (ct), ``april_jax.criteria.aeus`` over the pool), eEUS (10,000
-hit-and-run samples of the version space, ``april_jax.version_space``), Random,
+Criteria: AEUS (Eq. (ct), ``april_jax.ranking.criteria.aeus`` over the pool), eEUS (10,000
+hit-and-run samples of the version space, ``april_jax.ranking.version_space``), Random,
 Max-Coord (largest L∞ norm, without replacement). Runs are batched with vmap;
 the iteration is jitted once per (method, dimension).
 
-EUBO and Thompson (issue 21, ``april_jax.bayes``; not in the default
+EUBO and Thompson (issue 21, ``april_jax.ranking.bayes``; not in the default
 ``--methods``, run them with ``--methods EUBO Thompson --resume`` onto the same
 ``--out``): each iteration fits the Laplace posterior N(μ, Σ) of the run's
 ranking once (logistic comparisons, Gaussian prior, bayes' default σ_p = 1
@@ -59,18 +59,18 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from april_jax import archive as A  # noqa: E402
-from april_jax import bayes  # noqa: E402
-from april_jax import criteria  # noqa: E402
-from april_jax import version_space as V  # noqa: E402
-from april_jax import report  # noqa: E402
+from april_jax.ranking import archive as A  # noqa: E402
+from april_jax.ranking import bayes  # noqa: E402
+from april_jax.ranking import criteria  # noqa: E402
+from april_jax.ranking import version_space as V  # noqa: E402
+from april_jax.studies import report  # noqa: E402
 
 import tables  # noqa: E402  (benchmarks/tables.py: the tables, generated from results.csv)
 
 METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
 """The paper's criteria: the default ``--methods``."""
 BAYES_METHODS = ("EUBO", "Thompson")
-"""Issue 21's Bayesian criteria (``april_jax.bayes``), by ``--methods``."""
+"""Issue 21's Bayesian criteria (``april_jax.ranking.bayes``), by ``--methods``."""
 ALL_METHODS = METHODS + BAYES_METHODS
 POOL_SIZE = 1000
 
@@ -317,7 +317,7 @@ def main(argv=None):
         if d < 2:
             ap.error(f"--dims must be >= 2, got {d}")
     os.makedirs(args.out, exist_ok=True)
-    from april_jax.cli import _compile_cache
+    from april_jax.cli.main import _compile_cache
     _compile_cache()
 
     settings = {"runs": args.runs, "iterations": args.iterations, "seed": args.seed, "pool": args.pool,

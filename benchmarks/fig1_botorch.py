@@ -10,7 +10,7 @@ compares it with ``u_best`` using ``w*``, and the performance is
 ``⟨u_best, w*⟩`` after n comparisons (n = 1, 2, …, as results.csv's
 ``iteration``).
 
-Ours: method EUBO of the Fig. 1 study (``april_jax.bayes``: Laplace posterior
+Ours: method EUBO of the Fig. 1 study (``april_jax.ranking.bayes``: Laplace posterior
 of a linear utility, logistic comparisons, closed-form EUBO), read from
 ``--fig1``'s results.csv, and recomputed here with the module's jitted
 ``make_step("EUBO")`` to time it (compile apart, one run at a time) and to
@@ -79,8 +79,8 @@ import fig1_artificial as F  # noqa: E402  (make_problem, init_state, make_step:
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from april_jax import report  # noqa: E402
-from april_jax import version_space as V  # noqa: E402
+from april_jax.studies import report  # noqa: E402
+from april_jax.ranking import version_space as V  # noqa: E402
 
 KERNELS = ("linear", "rbf")
 COUNTS = (5, 10, 15, 20, 25, 30)

@@ -23,8 +23,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from april_jax import studies  # noqa: E402
-from april_jax.cli import _compile_cache  # noqa: E402
+from april_jax.studies import paper as studies  # noqa: E402
+from april_jax.cli.main import _compile_cache  # noqa: E402
 
 
 def main(argv=None):

@@ -58,8 +58,8 @@ def infinite_coordinates(env_id: str) -> list[int]:
 
 
 def scales(env_id: str, policies: int, seed: int, quantile: float) -> dict:
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     coords = infinite_coordinates(env_id)
     genv, gparams = ga._gymnax().make(env_id)
@@ -89,7 +89,7 @@ def scales(env_id: str, policies: int, seed: int, quantile: float) -> dict:
 
 def brax_scales(name: str, backend: str, episode_length: int, policies: int, seed: int,
                 quantile: float) -> dict:
-    from april_jax.policy import MLPPolicy
+    from april_jax.core.policy import MLPPolicy
     from envs import brax_adapter as ba
 
     benv = ba._make_brax(name, backend, ())
@@ -155,7 +155,7 @@ def main(argv=None):
         ap.error(f"--quantile must be in (0, 1], got {args.quantile}")
     import json
 
-    from april_jax.report import write_text_atomic
+    from april_jax.studies.report import write_text_atomic
 
     if args.brax:
         from envs import brax_adapter as ba

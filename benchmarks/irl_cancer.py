@@ -3,7 +3,7 @@
     python benchmarks/irl_cancer.py [--runs 21] [--iterations 10] [--seed 0]
         [--variants spec budget2000 ...] [--noise 0] [--json OUT.json]
 
-The projection method (april_jax.irl) asks its policy search for
+The projection method (april_jax.methods.irl) asks its policy search for
 θ_i = argmax_θ ⟨w_i, μ(θ)⟩ with w_i = μ_E − μ̄_{i−1}. The reference policy,
 whose μ_E the method matches, is itself a candidate, so
 
@@ -42,11 +42,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax.cli import _compile_cache  # noqa: E402
-from april_jax.es import ESConfig  # noqa: E402
-from april_jax.irl import IRLConfig, IRLMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
-from april_jax.report import write_text_atomic  # noqa: E402
+from april_jax.cli.main import _compile_cache  # noqa: E402
+from april_jax.core.es import ESConfig  # noqa: E402
+from april_jax.methods.irl import IRLConfig, IRLMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
+from april_jax.studies.report import write_text_atomic  # noqa: E402
 
 VARIANTS = {
     "spec": IRLConfig(),

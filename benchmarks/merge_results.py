@@ -6,7 +6,7 @@
 
 A study split over several commands (e.g. the cheap methods at 101 runs and an
 expensive one at fewer iterations, or noise levels run apart) writes one
-``results.csv`` per command. This reads them (``april_jax.report.read_csv``, no
+``results.csv`` per command. This reads them (``april_jax.studies.report.read_csv``, no
 pickle), refuses two folders that hold the same (method, setting) pair,
 writes ``OUT/results.csv`` atomically and, with ``--figure``, one panel per
 setting (mean ± standard error, median dashed), in the order the settings
@@ -20,7 +20,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from april_jax import report  # noqa: E402
+from april_jax.studies import report  # noqa: E402
 
 
 def merge(folders):

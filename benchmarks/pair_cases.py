@@ -79,9 +79,9 @@ def record_april(env_name: str, runs: int, iterations: int, snapshots, seed: int
 
     import envs
     from april_jax.driver import drive
-    from april_jax.loop import APRILMethod
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout_jit
+    from april_jax.methods.loop import APRILMethod
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout_jit
 
     env, params = envs.make(env_name)
     policy = MLPPolicy.for_env(env)

@@ -30,7 +30,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from april_jax import ranksvm  # noqa: E402
+from april_jax.ranking import ranksvm  # noqa: E402
 
 C = 100.0
 GRID = [(3, 30), (10, 30), (30, 30), (60, 30), (30, 100), (60, 100), (30, 400), (60, 400),

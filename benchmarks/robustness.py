@@ -7,8 +7,8 @@
         [--budget 200] [--out results/robustness] [--resume]
 
 The emulated expert of each env (cancer at noise σ = 0, mountain car) answers
-through :class:`april_jax.loop.NoisyExpert` (each answer flipped with
-probability p, independently) or :class:`april_jax.loop.BoltzmannExpert`
+through :class:`april_jax.methods.loop.NoisyExpert` (each answer flipped with
+probability p, independently) or :class:`april_jax.methods.loop.BoltzmannExpert`
 (the new demonstration preferred with probability sigmoid(Δs / β), Δs the
 difference of the env's trajectory scores: steps on mountain car, M + W on
 cancer). Same seeds in every setting, so p = 0 is the Fig. 2 / Fig. 3 APRIL
@@ -16,7 +16,7 @@ curve. ``--best`` runs every teacher under each of APRIL's best rules
 (``APRILConfig.best``: ``last_winner``, the paper, and ``utility``, the archived
 demonstration of highest learned utility); a setting under ``utility`` reads
 ``cancer flip 0.1, best utility``. ``--teachers-cancer`` / ``--teachers-mc``
-add simulated teachers by their ``--expert`` text (:func:`april_jax.teachers.parse`;
+add simulated teachers by their ``--expert`` text (:func:`april_jax.methods.experts.parse`;
 e.g. B-Pref's mix ``beta=0.1,eps=0.1,equal=0.05``), each a setting named by
 that text; ``--equal`` runs those that can answer "equal" under each of
 APRIL's "equal" rules (``APRILConfig.equal``; ``, equal tie`` in the setting). Writes ``OUT/results.csv`` (setting =
@@ -34,10 +34,11 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import envs  # noqa: E402
-from april_jax import report, studies  # noqa: E402
-from april_jax.cli import _compile_cache  # noqa: E402
-from april_jax import teachers  # noqa: E402
-from april_jax.loop import BEST_RULES, EQUAL_RULES, BoltzmannExpert, NoisyExpert  # noqa: E402
+from april_jax.studies import report  # noqa: E402
+from april_jax.studies import paper as studies  # noqa: E402
+from april_jax.cli.main import _compile_cache  # noqa: E402
+from april_jax.methods import experts as teachers  # noqa: E402
+from april_jax.methods.loop import BEST_RULES, EQUAL_RULES, BoltzmannExpert, NoisyExpert  # noqa: E402
 
 
 def _experts(env, params, flips, betas, specs):

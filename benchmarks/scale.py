@@ -30,8 +30,8 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax import studies  # noqa: E402
-from april_jax.cli import _compile_cache  # noqa: E402
+from april_jax.studies import paper as studies  # noqa: E402
+from april_jax.cli.main import _compile_cache  # noqa: E402
 from april_jax.driver import drive  # noqa: E402
 
 

@@ -34,8 +34,8 @@ from _devices import set_host_devices  # noqa: E402  (before JAX starts)
 set_host_devices(sys.argv[1:])
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from april_jax import studies  # noqa: E402
-from april_jax.cli import _compile_cache  # noqa: E402
+from april_jax.studies import paper as studies  # noqa: E402
+from april_jax.cli.main import _compile_cache  # noqa: E402
 
 
 def main(argv=None):

@@ -30,7 +30,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from april_jax import report
+from april_jax.studies import report
 
 __all__ = ["Block", "FIG1_COLUMNS", "Fig1", "UpdateResult", "add_table_arguments", "blocks",
            "fig1_claims_table", "fig1_summary_table", "load", "load_fig1", "markdown",
@@ -40,7 +40,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 """The repository root: a block's results path is relative to it."""
 
 SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
-"""As :data:`april_jax.studies.SUCCESS` (reached the top; M + W < 0.1)."""
+"""As :data:`april_jax.studies.paper.SUCCESS` (reached the top; M + W < 0.1)."""
 
 SWARM_TARGETS = ("aggregation", "dispersion")
 
@@ -95,7 +95,7 @@ def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None =
              queries: Sequence[int] | None = None) -> str:
     """The markdown tables of ``curves``: one per task, in the curves' order.
 
-    Cancer and mountain car get :func:`april_jax.report.summary_table` (what
+    Cancer and mountain car get :func:`april_jax.studies.report.summary_table` (what
     the study scripts print; cancer with its survival rate), the swarm
     :func:`swarm_table`. ``settings`` / ``methods`` keep only those curves;
     ``queries`` are the columns (default 5, 10, 15, 20, 25, 30, 40, as far as

@@ -1,4 +1,4 @@
-"""AEUS throughput: ``april_jax.criteria.aeus`` against NumPy + cvxpy on the same work.
+"""AEUS throughput: ``april_jax.ranking.criteria.aeus`` against NumPy + cvxpy on the same work.
 
 Work (SPEC §3, the paper's Eq. (ct)): score P candidate policies, K trajectories
 each, against an archive of N = ``--constraints`` + 1 demonstrations::
@@ -156,7 +156,7 @@ def build_ranking(demos, answers):
     import jax
     import jax.numpy as jnp
 
-    from april_jax import archive
+    from april_jax.ranking import archive
 
     ranking = archive.init_ranking(demos.shape[0], demos.shape[1])
     add = jax.jit(archive.add)
@@ -187,7 +187,7 @@ def _timeit(fn, args, repeats):
 
 
 def ours_aeus(ranking, candidates):
-    from april_jax import criteria
+    from april_jax.ranking import criteria
 
     return criteria.aeus(ranking, candidates, C)
 
@@ -197,7 +197,7 @@ def ours_aeus_chunked(ranking, candidates):
     stay in cache and it waits only for its own slowest problem (``ranksvm`` docstring)."""
     import jax
 
-    from april_jax import criteria
+    from april_jax.ranking import criteria
 
     return jax.lax.map(lambda c: criteria.aeus(ranking, c, C), candidates, batch_size=CHUNK)
 
@@ -206,7 +206,8 @@ def ours_aeus_queue(ranking, candidates):
     """The same criterion on ``ranksvm.solve_pairs`` (work queue over all P·K rows)."""
     import jax.numpy as jnp
 
-    from april_jax import criteria, ranksvm
+    from april_jax.ranking import criteria
+    from april_jax.ranking import ranksvm
 
     P, K, dim = candidates.shape
     u_best = ranking.best_vector(dim)
@@ -221,7 +222,7 @@ def ours_aeus_queue(ranking, candidates):
 
 def ours_aeus_path(ranking, candidates):
     """``criteria.aeus`` through the work queue with the active-set path warm start."""
-    from april_jax import criteria
+    from april_jax.ranking import criteria
 
     return criteria.aeus(ranking, candidates, C, method="queue", warm="path")
 
@@ -231,7 +232,7 @@ def iteration_stats(ranking, candidates):
     import jax
     import jax.numpy as jnp
 
-    from april_jax import ranksvm
+    from april_jax.ranking import ranksvm
 
     dim = candidates.shape[-1]
     u_best = ranking.best_vector(dim)

@@ -2,7 +2,7 @@
 
 SPEC §2 "Speed": on mountain car the sequential 1000-step leader pass was 81 %
 of an APRIL iteration. This script times both implementations of
-``april_jax.behaviour.behaviour_batch`` on the two paper shapes, each against
+``april_jax.core.behaviour.behaviour_batch`` on the two paper shapes, each against
 an archive of at least 25 shared centres built the way the loop builds it
 (committing demonstrated trajectories one by one):
 
@@ -36,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax import behaviour as bh
+from april_jax.core import behaviour as bh
 
 
 def smooth_walks(rng: np.random.Generator, n: int, horizon: int, dim: int,

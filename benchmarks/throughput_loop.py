@@ -28,10 +28,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax import ranksvm  # noqa: E402
+from april_jax.ranking import ranksvm  # noqa: E402
 from april_jax.driver import drive  # noqa: E402
-from april_jax.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
+from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
 
 
 def main(argv=None):

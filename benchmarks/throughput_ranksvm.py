@@ -1,4 +1,4 @@
-"""Throughput of the batched RankSVM solver (april_jax.ranksvm, SPEC §3, issue 3).
+"""Throughput of the batched RankSVM solver (april_jax.ranking.ranksvm, SPEC §3, issue 3).
 
 The headline (last line, ``HEADLINE: ...``) is the AEUS pair problems of
 archives recorded from real runs, every contender on the same problems:
@@ -192,7 +192,7 @@ def chunked_solve(args, tol):
     import jax
     import jax.numpy as jnp
 
-    from april_jax import ranksvm
+    from april_jax.ranking import ranksvm
 
     mask = jnp.ones(args.t, bool)
 
@@ -211,7 +211,7 @@ def pair_solvers(args, tol, archive, alpha_archive):
     import jax
     import jax.numpy as jnp
 
-    from april_jax import ranksvm
+    from april_jax.ranking import ranksvm
 
     mask = jnp.ones(args.t, bool)
     mask_aug = jnp.ones(args.t + 1, bool)
@@ -402,7 +402,7 @@ def ours_on_cases(cases, C, tol, repeats, variants=("path", "path, lax.map", "qu
     import jax
     import jax.numpy as jnp
 
-    from april_jax import ranksvm
+    from april_jax.ranking import ranksvm
 
     def one(warm):
         def f(rows, mask, alpha, new, count):
@@ -682,7 +682,7 @@ def our_runs(args, diffs, archive, u_best, candidates, n_devices):
     import jax
     import jax.numpy as jnp
 
-    from april_jax import ranksvm
+    from april_jax.ranking import ranksvm
 
     tol = ranksvm.DEFAULT_TOL if args.tol is None else args.tol
     res = {"tol": tol, "devices": n_devices}
@@ -753,7 +753,7 @@ def lipschitz_ratios(diffs):
     import jax
     import jax.numpy as jnp
 
-    from april_jax import ranksvm
+    from april_jax.ranking import ranksvm
 
     q = jnp.einsum("nik,njk->nij", diffs, diffs)
     lam = np.linalg.eigvalsh(np.asarray(q, np.float64))[:, -1]
@@ -770,7 +770,7 @@ def main():
     print(f"# jax {jax.__version__}, devices {jax.devices()}, {os.cpu_count()} CPU cores, "
           f"load average {os.getloadavg()[0]:.2f}")
     if args.only_recorded:
-        from april_jax import ranksvm
+        from april_jax.ranking import ranksvm
 
         print(recorded_pairs(args, ranksvm.DEFAULT_TOL if args.tol is None else args.tol))
         return

@@ -8,7 +8,7 @@ the same policies; compile time is measured apart from run time (AOT
 warm-up, ``block_until_ready`` included.
 
 Contenders:
-  april-jax          ``april_jax.rollout.rollout`` (one flat batch, scan over time)
+  april-jax          ``april_jax.core.rollout.rollout`` (one flat batch, scan over time)
   gymnax idiom       vmap over policies of a scan over ``env.step`` of gymnax's
                      MountainCar-v0, as gymnax's README shows (auto-reset inside)
   gymnax step_env    the same harness over gymnax's raw ``step_env`` (no
@@ -76,8 +76,8 @@ def _ours(P, T, repeats, devices=1):
     import jax
 
     import envs
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout_jit
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout_jit
 
     env, params = envs.make("mountain_car")
     params = dataclasses.replace(params, max_steps=T)
@@ -97,8 +97,8 @@ def _cancer(P, K, repeats, devices=1):
     import jax
 
     import envs
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout_jit
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout_jit
 
     env, params = envs.make("cancer")
     pol = MLPPolicy.for_env(env)
@@ -118,7 +118,7 @@ def _gymnax(thetas, T, repeats, raw):
     import gymnax
 
     import envs
-    from april_jax.policy import MLPPolicy
+    from april_jax.core.policy import MLPPolicy
 
     genv, gparams = gymnax.make("MountainCar-v0")
     gparams = gparams.replace(max_steps_in_episode=T)

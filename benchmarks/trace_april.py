@@ -20,9 +20,9 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax.evaluate import evaluate  # noqa: E402
-from april_jax.loop import APRILMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
+from april_jax.core.evaluate import evaluate  # noqa: E402
+from april_jax.methods.loop import APRILMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
 
 
 def main(argv=None):

@@ -3,7 +3,7 @@
     python benchmarks/unbatched_linalg.py [--env cancer] [--runs 21] [--queries 12]
 
 RankSVM's QR and triangular solves run one matrix per LAPACK call under vmap
-(``april_jax/_linalg.py``: batched kernels deadlocked on two host devices,
+(``april_jax/ranking/_linalg.py``: batched kernels deadlocked on two host devices,
 docs/scaling.md). This runs the same APRIL study twice per repeat in one
 process, with the batched kernels swapped back in and with the module's, and
 prints each one's wall time after the first (compiling) step and the final
@@ -22,10 +22,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax import _linalg, ranksvm  # noqa: E402
+from april_jax.ranking import _linalg  # noqa: E402
+from april_jax.ranking import ranksvm  # noqa: E402
 from april_jax.driver import drive  # noqa: E402
-from april_jax.loop import APRILMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
+from april_jax.methods.loop import APRILMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
 
 BATCHED = types.SimpleNamespace(
     qr_r=lambda a: jnp.linalg.qr(a, mode="r"),

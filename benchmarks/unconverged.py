@@ -40,9 +40,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import envs  # noqa: E402
-from april_jax import criteria  # noqa: E402
-from april_jax.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.policy import MLPPolicy  # noqa: E402
+from april_jax.ranking import criteria  # noqa: E402
+from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
+from april_jax.core.policy import MLPPolicy  # noqa: E402
 
 FIELDS = ("theta", "chain", "sigma", "answer", "value")
 _aeus32 = criteria.aeus

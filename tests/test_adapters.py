@@ -69,8 +69,8 @@ def test_dynamics_equal_gymnax_step_env(name):
 def test_expert_orders_trajectories_by_return():
     """``prefers`` is "higher return", on real CartPole trajectories whose
     return is their length (reward 1 per step) and whose success is 475+."""
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     env, params = envs.make("gymnax:CartPole-v1")
     policy = MLPPolicy.for_env(env)
@@ -179,8 +179,8 @@ def test_april_improves_cartpole_within_10_queries():
     queries, and the driver traces its step once."""
     import april_jax
     from april_jax.driver import trace_count
-    from april_jax.es import ESConfig
-    from april_jax.loop import APRILMethod
+    from april_jax.core.es import ESConfig
+    from april_jax.methods.loop import APRILMethod
 
     env, params = envs.make("gymnax:CartPole-v1")
     config = april_jax.APRILConfig(es=ESConfig(budget=62))
@@ -196,7 +196,7 @@ def test_april_improves_cartpole_within_10_queries():
 def test_cli_runs_cmaes_on_gymnax_and_rejects_bad_env_names(tmp_path, capsys, monkeypatch):
     import csv
 
-    from april_jax import cli
+    from april_jax.cli import main as cli
 
     monkeypatch.setenv("APRIL_JAX_CACHE", "off")
     with pytest.raises(SystemExit):
@@ -275,11 +275,11 @@ def test_a_session_and_the_pages_generic_view_on_a_gymnax_env(tmp_path):
     view plots every sensorimotor coordinate, the page's generic view carries
     them step for step (against a rollout made here), and an emulated answer
     is logged."""
-    from april_jax import interactive as ia
-    from april_jax import web_views
-    from april_jax.es import ESConfig
-    from april_jax.loop import APRILConfig
-    from april_jax.rollout import rollout
+    from april_jax.person import session as ia
+    from april_jax.person import views as web_views
+    from april_jax.core.es import ESConfig
+    from april_jax.methods.loop import APRILConfig
+    from april_jax.core.rollout import rollout
 
     env, params = envs.make("gymnax:CartPole-v1")
     log = str(tmp_path / "cp.jsonl")
@@ -299,7 +299,7 @@ def test_a_session_and_the_pages_generic_view_on_a_gymnax_env(tmp_path):
     assert v["frames"] == n
     np.testing.assert_allclose(np.array(v["series"][0]["values"], float),
                                np.asarray(traj.sensorimotor[0, 0, :n, 0]), atol=1e-5)
-    from april_jax import teachers
+    from april_jax.methods import experts as teachers
 
     assert s.run(ia.EmulatedAnswers(teachers.parse("emulated", env, params)), 2) == "done"
     assert len(ia.read_log(log).answers) == 2

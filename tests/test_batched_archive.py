@@ -7,10 +7,10 @@ import jax
 import jax.numpy as jnp
 
 import april_jax
-from april_jax import archive as A
-from april_jax.behaviour import init_clusters
-from april_jax.es import ESConfig
-from april_jax.loop import APRILConfig
+from april_jax.ranking import archive as A
+from april_jax.core.behaviour import init_clusters
+from april_jax.core.es import ESConfig
+from april_jax.methods.loop import APRILConfig
 
 from tiny_env import Reach
 

@@ -1,4 +1,4 @@
-"""Tests of april_jax.behaviour: ε-means leader pass, private clusters, commit.
+"""Tests of april_jax.core.behaviour: ε-means leader pass, private clusters, commit.
 
 The reference is a plain-Python leader loop written here (NumPy float32, the
 same distance formula evaluated operation by operation); both JAX methods
@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax import behaviour as bh
-from april_jax.behaviour import Behaviour, Clusters, behaviour, behaviour_batch, commit
+from april_jax.core import behaviour as bh
+from april_jax.core.behaviour import Behaviour, Clusters, behaviour, behaviour_batch, commit
 
 EPS = np.float32(0.5)
 

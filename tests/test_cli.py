@@ -2,7 +2,7 @@
 
 import pytest
 
-from april_jax import cli
+from april_jax.cli import main as cli
 
 
 def test_demo_prints_a_summary_and_writes_a_plot(tmp_path, capsys):
@@ -109,7 +109,7 @@ def test_run_with_a_teacher_on_the_tiny_budget(tmp_path, capsys, monkeypatch):
 
 def test_run_capacity_reaches_the_method(tmp_path, capsys, monkeypatch):
     """``--capacity`` (APRIL, IRL) reaches make_method; the swarm defaults to its study's."""
-    from april_jax import studies
+    from april_jax.studies import paper as studies
 
     seen = []
 

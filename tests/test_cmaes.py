@@ -1,4 +1,4 @@
-"""Tests of the CMA-ES baseline and the one-bit ablation (april_jax/cmaes.py).
+"""Tests of the CMA-ES baseline and the one-bit ablation (april_jax/methods/cmaes.py).
 
 The reference is pycma (``cma``, numpy only): the default constants, one
 ``tell`` from the same candidates, and the median generations-to-target on
@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax import cmaes
-from april_jax.evaluate import evaluate
-from april_jax.policy import MLPPolicy
+from april_jax.methods import cmaes
+from april_jax.core.evaluate import evaluate
+from april_jax.core.policy import MLPPolicy
 
 
 def _cma():

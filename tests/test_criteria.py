@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax import archive as A
-from april_jax import criteria, ranksvm
+from april_jax.ranking import archive as A
+from april_jax.ranking import criteria
+from april_jax.ranking import ranksvm
 
 
 def _ranking(key, n, dim, capacity=16):

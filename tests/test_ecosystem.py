@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-from april_jax import report
+from april_jax.studies import report
 
 _spec = importlib.util.spec_from_file_location(
     "_bench_ecosystem", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "ecosystem.py"))

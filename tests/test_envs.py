@@ -344,8 +344,8 @@ def test_cancer_whole_treatment_trajectory_runs_past_death():
     """Every trajectory has 12 valid steps (SPEC §5 revised), and its steps
     after a death are the dynamics' own; cut at death, a dead patient's
     trajectory has ``months_lived`` (+ the month of death) steps."""
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     params = envs.CancerParams(hazard_intercept=-5.5)  # some die, some survive
     env = envs.Cancer()

@@ -1,4 +1,4 @@
-"""The (1+λ)-ES with the 1/5th success rule (april_jax/es.py) against a
+"""The (1+λ)-ES with the 1/5th success rule (april_jax/core/es.py) against a
 plain-Python reference ES that takes the same random numbers.
 
 The reference draws its Gaussian vectors from the same keys (the key schedule
@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax.es import ESConfig, one_plus_lambda
+from april_jax.core.es import ESConfig, one_plus_lambda
 
 N = 5
 

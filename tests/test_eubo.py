@@ -1,4 +1,4 @@
-"""The Bayesian criteria (april_jax.bayes, issue 21): the Laplace fit against an
+"""The Bayesian criteria (april_jax.ranking.bayes, issue 21): the Laplace fit against an
 independent optimiser, its covariance against a NumPy inverse Hessian, EUBO
 against Monte Carlo and its closed form, Thompson draws against the posterior,
 and both in the APRIL loop on the tiny env."""
@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 
 import april_jax
-from april_jax import archive, bayes, criteria
-from april_jax.es import ESConfig
-from april_jax.evaluate import evaluate
-from april_jax.loop import CRITERIA, APRILConfig, APRILMethod
-from april_jax.policy import MLPPolicy
+from april_jax.ranking import archive
+from april_jax.ranking import bayes
+from april_jax.ranking import criteria
+from april_jax.core.es import ESConfig
+from april_jax.core.evaluate import evaluate
+from april_jax.methods.loop import CRITERIA, APRILConfig, APRILMethod
+from april_jax.core.policy import MLPPolicy
 from tiny_env import Reach
 
 D, N = 6, 10          # ranking dim and capacity (9 rows, 7 of them used)

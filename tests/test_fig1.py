@@ -105,7 +105,7 @@ def _state(fig1, key, pool, iterations):
     """A fresh run on any pool (init_state's, for a pool of any size)."""
     import jax
     import jax.numpy as jnp
-    from april_jax import archive as A
+    from april_jax.ranking import archive as A
     k0, k_run = jax.random.split(key)
     m, dim = pool.shape
     first = jax.random.randint(k0, (), 0, m).astype(jnp.int32)
@@ -149,7 +149,7 @@ def test_bayes_methods_new_points_deterministic_vmap_equals_loop(method):
 def test_eubo_pick_is_the_numpy_closed_form_argmax():
     import math
     import jax
-    from april_jax import bayes
+    from april_jax.ranking import bayes
     fig1 = _script()
     dim, its = 5, 7
     w_star, pool = fig1.make_problem(jax.random.key(11), dim, "l1")

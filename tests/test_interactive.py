@@ -1,6 +1,6 @@
 """A person as the expert: sessions, the log, resume, replay, fallible experts.
 
-In-process tests drive :class:`april_jax.interactive.Session` on the tiny
+In-process tests drive :class:`april_jax.person.session.Session` on the tiny
 Reach env with scripted answers; the end-to-end tests run ``april
 interactive`` / ``april replay`` as a user would, through piped stdin and
 through a pseudo-terminal, on mountain car with a small self-training budget.
@@ -22,9 +22,9 @@ import pytest
 
 import april_jax
 import envs
-from april_jax import interactive as ia
-from april_jax.es import ESConfig
-from april_jax.loop import APRILConfig, BoltzmannExpert, EmulatedExpert, NoisyExpert
+from april_jax.person import session as ia
+from april_jax.core.es import ESConfig
+from april_jax.methods.loop import APRILConfig, BoltzmannExpert, EmulatedExpert, NoisyExpert
 from tiny_env import Reach
 
 ENV = Reach()
@@ -170,7 +170,7 @@ def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
     hinge = cp.sum(cp.pos(1 - np.array(rows) @ w))
     problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(w) + 100.0 * hinge))
     problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
-    from april_jax.ranksvm import DEFAULT_TOL
+    from april_jax.ranking.ranksvm import DEFAULT_TOL
     bound = np.linalg.norm(u, axis=1) * np.sqrt(2 * (DEFAULT_TOL + 1e-5) * problem.value)
     assert np.all(np.abs(rep.utility - u @ w.value) <= bound), (rep.utility, u @ w.value, bound)
     assert "8 answers" in rep.summary() and "100%" in rep.summary()
@@ -285,7 +285,7 @@ def test_the_view_shows_both_outcomes_and_a_plot_per_coordinate(tmp_path):
 
 # ----- end to end: the command line ----------------------------------------
 
-CLI = [sys.executable, "-m", "april_jax.cli"]
+CLI = [sys.executable, "-m", "april_jax.cli.main"]
 MC = ["interactive", "--env", "mountain_car", "--budget", "42", "--no-figure"]
 
 
@@ -350,7 +350,7 @@ _ON_A_TTY = (
     "signal.signal(signal.SIGINT, signal.SIG_DFL)\n"
     "os.setsid()\n"
     "fcntl.ioctl(0, termios.TIOCSCTTY, 0)  # the pty becomes the controlling terminal\n"
-    "os.execv(sys.executable, [sys.executable, '-m', 'april_jax.cli', *sys.argv[1:]])\n")
+    "os.execv(sys.executable, [sys.executable, '-m', 'april_jax.cli.main', *sys.argv[1:]])\n")
 
 
 def _pty_session(args, keys, timeout=300):

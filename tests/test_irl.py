@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax import es, irl, reference
-from april_jax.evaluate import evaluate
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout_jit
+from april_jax.core import es
+from april_jax.methods import irl
+from april_jax.methods import reference
+from april_jax.core.evaluate import evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout_jit
 
 # Small shapes: mountain car cut to 200 steps (the shipped reference reaches the
 # top in about 100), a tiny policy search.

@@ -1,4 +1,4 @@
-"""april_jax._linalg: vmap runs one LAPACK problem per call, the same values,
+"""april_jax.ranking._linalg: vmap runs one LAPACK problem per call, the same values,
 and no stall with two host devices (the deadlock it avoids is in its docstring)."""
 
 import os
@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax import _linalg
+from april_jax.ranking import _linalg
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -58,7 +58,7 @@ def test_no_stall_on_two_host_devices():
     code = textwrap.dedent("""
         import jax, jax.numpy as jnp
         from jax.sharding import Mesh, PartitionSpec as P
-        from april_jax import _linalg
+        from april_jax.ranking import _linalg
         assert jax.device_count() == 2, jax.devices()
         def one(x):
             def body(i, a):

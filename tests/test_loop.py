@@ -9,11 +9,11 @@ import pytest
 
 import april_jax
 from april_jax import driver
-from april_jax.es import ESConfig, one_plus_lambda
-from april_jax.evaluate import evaluate
-from april_jax.loop import APRILConfig, APRILMethod, EmulatedExpert, NoisyExpert
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout
+from april_jax.core.es import ESConfig, one_plus_lambda
+from april_jax.core.evaluate import evaluate
+from april_jax.methods.loop import APRILConfig, APRILMethod, EmulatedExpert, NoisyExpert
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout
 from tiny_env import Reach
 
 ENV = Reach()
@@ -196,7 +196,7 @@ def test_health_counts_are_zero_on_a_healthy_run(six_runs):
 
 
 def test_nonfinite_trajectories_are_counted():
-    from april_jax.loop import _nonfinite
+    from april_jax.methods.loop import _nonfinite
     sm = jnp.zeros((3, 4, 2)).at[1, 2, 0].set(jnp.nan).at[2, 3, 1].set(jnp.inf)
     valid = jnp.ones((3, 4), bool).at[2, 3].set(False)  # the inf is past the end
     assert int(_nonfinite(sm, valid)) == 1
@@ -298,7 +298,7 @@ sys.path.insert(0, {os.path.dirname(__file__)!r})
 import jax, numpy as np
 assert jax.local_device_count() == 2, jax.devices()
 import april_jax
-from april_jax.es import ESConfig
+from april_jax.core.es import ESConfig
 from tiny_env import Reach
 cfg = april_jax.APRILConfig(es=ESConfig(budget=42))
 one = april_jax.run(Reach(), cfg, key=5, runs=4, iterations=4, progress=False, devices=1)
@@ -345,7 +345,7 @@ def test_utility_best_outvotes_one_wrong_answer():
     u1. The last winner is u3; the learned utility, two constraints for u1
     against one, keeps u1 on top. (A cycle of three answers, each one
     against the next, would tie: its soft-margin solution is w = 0.)"""
-    from april_jax import archive as A
+    from april_jax.ranking import archive as A
     rk = A.init_ranking(5, 3)
     u = jnp.asarray([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0.1], [1.0, 0, 0]])
     for x, wins in zip(u, (True, True, False, True)):

@@ -11,7 +11,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
                                 "benchmarks"))
 
 import merge_results  # noqa: E402
-from april_jax import report  # noqa: E402
+from april_jax.studies import report  # noqa: E402
 
 
 def _study(folder, curves):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax.policy import MLPPolicy
+from april_jax.core.policy import MLPPolicy
 
 
 def test_paper_parameter_counts():

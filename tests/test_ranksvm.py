@@ -1,4 +1,4 @@
-"""Tests for april_jax.ranksvm: against an independent QP solver, closed forms,
+"""Tests for april_jax.ranking.ranksvm: against an independent QP solver, closed forms,
 KKT conditions and invariances (masking, vmap, warm starts, no retracing)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax import ranksvm
+from april_jax.ranking import ranksvm
 
 
 def _cvxpy():

@@ -14,7 +14,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from april_jax import ranksvm
+from april_jax.ranking import ranksvm
 
 C = 100.0
 TOL = ranksvm.DEFAULT_TOL

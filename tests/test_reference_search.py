@@ -1,5 +1,5 @@
 """The reference search's settings per env: rounds, and the warm start of a
-noisy level from the noiseless reference (april_jax.reference)."""
+noisy level from the noiseless reference (april_jax.methods.reference)."""
 
 import dataclasses
 import json
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax import reference
-from april_jax.policy import MLPPolicy
+from april_jax.methods import reference
+from april_jax.core.policy import MLPPolicy
 
 TINY = reference.ReferenceSearch(budget=22, popsize=10, chains=1, rounds=1, seed=1,
                                  eval_rollouts=8)

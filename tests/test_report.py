@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from april_jax import report
+from april_jax.studies import report
 
 
 def _curves():

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout, rollout_jit
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout, rollout_jit
 
 
 def _reference(env, policy, theta, traj_key, params):

@@ -15,10 +15,11 @@ import pytest
 
 import april_jax
 import envs
-from april_jax import driver, studies
-from april_jax.es import ESConfig
-from april_jax.loop import APRILConfig, APRILMethod
-from april_jax.policy import MLPPolicy
+from april_jax import driver
+from april_jax.studies import paper as studies
+from april_jax.core.es import ESConfig
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.core.policy import MLPPolicy
 from tiny_env import Reach
 
 ENV = Reach()
@@ -111,7 +112,7 @@ def _env():
 def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
     args = ["run", "--env", "mountain_car", "--method", "april", "--runs", "2",
             "--iterations", "12", "--budget", "42", "--no-progress"]
-    cli = [sys.executable, "-m", "april_jax.cli"]
+    cli = [sys.executable, "-m", "april_jax.cli.main"]
     # JAX writes compile-cache entries in place: a process killed mid-write
     # could leave a truncated entry, so the killed run (and its resume) use none.
     killed_env = {**_env(), "APRIL_JAX_CACHE": "off"}
@@ -165,7 +166,7 @@ from april_jax import driver
 driver.init_distributed("127.0.0.1:{port}", 2, int(sys.argv[1]))
 import jax, numpy as np
 import april_jax
-from april_jax.es import ESConfig
+from april_jax.core.es import ESConfig
 from tiny_env import Reach
 assert jax.process_count() == 2 and jax.device_count() == 2 and jax.local_device_count() == 1
 cfg = april_jax.APRILConfig(es=ESConfig(budget=42))

@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax.es import ESConfig, one_plus_lambda, scaled_sigma0
-from april_jax.policy import MLPPolicy
+from april_jax.core.es import ESConfig, one_plus_lambda, scaled_sigma0
+from april_jax.core.policy import MLPPolicy
 import envs
 
 

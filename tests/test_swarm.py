@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout
 from envs.swarm import Swarm, SwarmParams
 
 
@@ -207,7 +207,8 @@ def test_swarm_study_learns_dispersion_and_writes_its_files(tmp_path):
     """APRIL, from preferences alone, beats random policies on the swarm; the
     study writes its CSV, curves, paths picture and GIF."""
     pytest.importorskip("matplotlib")
-    from april_jax import report, studies
+    from april_jax.studies import report
+    from april_jax.studies import paper as studies
 
     out = tmp_path / "swarm"
     info = studies.swarm(("dispersion",), runs=2, iterations=6, methods=("april",),
@@ -241,7 +242,7 @@ def test_swarm_study_learns_dispersion_and_writes_its_files(tmp_path):
 def test_shipped_references_match_the_current_swarm():
     """IRL's expert policies ship for both targets; a change of the swarm's
     defaults that is not matched by a new search must show up here."""
-    from april_jax.reference import load_reference, reference_path
+    from april_jax.methods.reference import load_reference, reference_path
 
     for target, name in (("aggregation", "swarm.npz"), ("dispersion", "swarm_targetdispersion.npz")):
         env, params = envs.make("swarm", target=target)

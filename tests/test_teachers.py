@@ -1,4 +1,4 @@
-"""B-Pref's simulated teachers (april_jax.teachers) and the loop's four answers.
+"""B-Pref's simulated teachers (april_jax.methods.experts) and the loop's four answers.
 
 The teachers are checked against a plain-Python B-Pref labeller written out
 here (skip, equal, rational or perfect, mistake, equal overrides: the order of
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import april_jax
-from april_jax import teachers
-from april_jax.es import ESConfig
-from april_jax.loop import (EQUAL, NO, SKIP, YES, APRILConfig, BoltzmannExpert, EmulatedExpert,
+from april_jax.methods import experts as teachers
+from april_jax.core.es import ESConfig
+from april_jax.methods.loop import (EQUAL, NO, SKIP, YES, APRILConfig, BoltzmannExpert, EmulatedExpert,
                             NoisyExpert)
 from tiny_env import Reach, ReachOutcome
 
@@ -199,8 +199,8 @@ def test_codes_from_an_all_off_teacher_give_the_emulated_loop_bit_for_bit():
 
 def test_discounted_mountain_car_has_the_closed_form_and_changes_nothing_else():
     import envs
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     mc, params = envs.make("mountain_car")
     gamma = 0.95
@@ -297,8 +297,8 @@ def test_myopic_teacher_reads_the_discounted_sums_and_equal_the_undiscounted():
 
 def test_april_learns_with_a_myopic_teacher_on_discounted_cancer():
     import envs
-    from april_jax.evaluate import evaluate
-    from april_jax.policy import MLPPolicy
+    from april_jax.core.evaluate import evaluate
+    from april_jax.core.policy import MLPPolicy
 
     cancer, params = envs.make("cancer")
     params = dataclasses.replace(params, noise_std=0.0)

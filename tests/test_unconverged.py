@@ -4,7 +4,8 @@ self-training choice on cancer), and their counts are still printed."""
 
 import numpy as np
 
-from april_jax import report, studies
+from april_jax.studies import report
+from april_jax.studies import paper as studies
 
 
 def _curve(health):

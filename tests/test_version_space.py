@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax import version_space as vs
+from april_jax.ranking import version_space as vs
 
 # Small static settings shared by the tests, so that each compiles once.
 SMALL = vs.SamplerConfig(num_chains=500, samples_per_chain=8, burn_in=20, thin=5)

@@ -26,10 +26,11 @@ pytest.importorskip("starlette")
 pytest.importorskip("httpx")
 
 import envs  # noqa: E402
-from april_jax import interactive as ia  # noqa: E402
-from april_jax import web, web_views  # noqa: E402
-from april_jax.es import ESConfig  # noqa: E402
-from april_jax.loop import APRILConfig  # noqa: E402
+from april_jax.person import session as ia  # noqa: E402
+from april_jax.person import web  # noqa: E402
+from april_jax.person import views as web_views  # noqa: E402
+from april_jax.core.es import ESConfig  # noqa: E402
+from april_jax.methods.loop import APRILConfig  # noqa: E402
 with warnings.catch_warnings():
     # starlette 1.x asks for its httpx fork (httpx2) for the TestClient and
     # warns when it runs on httpx, which still works (the [test] extra installs httpx).
@@ -272,8 +273,8 @@ def test_mountain_car_view_shows_the_car_on_its_hill(tmp_path):
 
 def test_swarm_view_shows_the_robots_where_the_physics_put_them():
     import jax
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     env, params = envs.make("swarm", num_robots=3)
     params = dataclasses.replace(params, horizon=6)
@@ -311,8 +312,8 @@ class ReachWithView(Reach):
 
 def test_any_env_gets_a_generic_view_and_may_supply_its_own():
     import jax
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     env = Reach()
     params = env.default_params()
@@ -347,7 +348,7 @@ def _start(log, *extra):
            "APRIL_JAX_CACHE": os.environ.get("APRIL_JAX_CACHE",
                                              os.path.join(ROOT, ".jax_cache"))}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "april_jax.cli", "web", "--env", "mountain_car", "--log",
+        [sys.executable, "-m", "april_jax.cli.main", "web", "--env", "mountain_car", "--log",
          str(log), "--budget", str(BUDGET), "--iterations", str(ITERATIONS), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, cwd=ROOT)
     seen = []
@@ -412,7 +413,7 @@ def test_kill_9_between_answers_then_restart_resumes(tmp_path):
 
 
 def test_bad_command_lines_name_the_parameter(tmp_path, capsys):
-    from april_jax import cli
+    from april_jax.cli import main as cli
 
     with pytest.raises(SystemExit):
         cli.main(["web", "--env", "mountain_car", "--log", str(tmp_path / "l"), "--port",

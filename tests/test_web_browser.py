@@ -34,8 +34,8 @@ from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.common.keys import Keys  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
-from april_jax import interactive as ia  # noqa: E402
-from april_jax import web  # noqa: E402
+from april_jax.person import session as ia  # noqa: E402
+from april_jax.person import web  # noqa: E402
 from test_web import ITERATIONS, mountain_car_session, records, stripped  # noqa: E402
 
 TIMEOUT = 300

@@ -2,19 +2,19 @@
 
 One iteration of one run, with archive ``A`` (best demonstration ``u_best``):
 
-1. **Self-training** — :func:`april_jax.es.one_plus_lambda_batch` searches the
+1. **Self-training** — :func:`april_jax.core.es.one_plus_lambda_batch` searches the
    policy space for the θ of maximal AEUS (SPEC §3) against ``A``: each
    candidate is rolled out K times (11 on a stochastic env, 1 otherwise), its
    trajectories are assigned to ``A``'s clusters (new ones are private to the
-   candidate) and scored with :func:`april_jax.criteria.aeus`. The simulator
+   candidate) and scored with :func:`april_jax.ranking.criteria.aeus`. The simulator
    and the archive only: the expert is not consulted.
 2. **Demonstration** — the chosen θ is run once with a fresh key; its
    trajectory's behaviour vector and new clusters join the archive.
 3. **Ranking** — the expert answers "is it better than the best so far?";
-   :func:`april_jax.archive.demonstrate` adds the constraint (none for a
+   :func:`april_jax.ranking.archive.demonstrate` adds the constraint (none for a
    duplicate of the best, SPEC §4) and re-solves the archive's RankSVM.
 4. **Record** — the true performance of the best demonstration's policy
-   (:func:`april_jax.evaluate.evaluate`, one fixed evaluation key per run).
+   (:func:`april_jax.core.evaluate.evaluate`, one fixed evaluation key per run).
 
 Iteration 0 (:meth:`APRILMethod.init`) demonstrates θ ~ N(0, I).
 
@@ -39,11 +39,12 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from april_jax import archive as archive_lib
-from april_jax import criteria, ranksvm
+from april_jax.ranking import archive as archive_lib
+from april_jax.ranking import criteria
+from april_jax.ranking import ranksvm
 from april_jax._checks import check_int as _int
 from april_jax._checks import pytree_dataclass
-from april_jax.behaviour import (
+from april_jax.core.behaviour import (
     DEFAULT_CAPACITY,
     DEFAULT_EPS,
     Behaviour,
@@ -51,10 +52,10 @@ from april_jax.behaviour import (
     _behaviour_jit,
     default_private_capacity,
 )
-from april_jax.es import ESConfig, one_plus_lambda_batch
-from april_jax.evaluate import Performance, default_eval_rollouts, evaluate
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout_jit
+from april_jax.core.es import ESConfig, one_plus_lambda_batch
+from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout_jit
 
 __all__ = [
     "APRILConfig",
@@ -73,7 +74,7 @@ __all__ = [
 
 CRITERIA = ("aeus", "eubo", "thompson", "utility")
 """Self-training criteria: AEUS (the paper), EUBO or Thompson sampling on a Laplace
-posterior (issue 21, :mod:`april_jax.bayes`), or the plain utility J_t (PPL, the ablation)."""
+posterior (issue 21, :mod:`april_jax.ranking.bayes`), or the plain utility J_t (PPL, the ablation)."""
 
 NO, YES, EQUAL, SKIP = 0, 1, 2, 3
 """The answers an expert can give, as int32 codes: the best so far is better
@@ -144,7 +145,7 @@ class BoltzmannExpert:
     It prefers the new demonstration with probability
     ``sigmoid((s(new) − s(best)) / beta)``, where ``s`` is the env's
     trajectory score in its own units, consistent with ``env.prefers``
-    (:func:`april_jax.reference.trajectory_score`: mountain car −steps, or
+    (:func:`april_jax.methods.reference.trajectory_score`: mountain car −steps, or
     −1000 − 1000·(goal − highest position) short of the top; cancer −(M + W)
     for a survivor, −100 − months short of the horizon for a death). So
     ``beta`` is in steps on mountain car and in units of M + W on cancer; ties
@@ -171,14 +172,14 @@ class BoltzmannExpert:
         except TypeError as err:
             raise ValueError("BoltzmannExpert: params must be hashable (Python numbers, "
                              "not arrays)") from err
-        from april_jax.reference import has_trajectory_score
+        from april_jax.methods.reference import has_trajectory_score
         if not has_trajectory_score(self.env):
             raise ValueError(
                 f"BoltzmannExpert: env {self.env.name!r} has no trajectory score; give it a "
                 f"score(outcome, params) method (larger is better)")
 
     def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
-        from april_jax.reference import trajectory_score
+        from april_jax.methods.reference import trajectory_score
         d = trajectory_score(self.env, new, self.params) - trajectory_score(
             self.env, best, self.params)
         return jax.random.bernoulli(key, jax.nn.sigmoid(d / jnp.float32(self.beta)))
@@ -197,7 +198,7 @@ class APRILConfig:
         policy's dimension, 0.5 on mountain car and 5.36 on cancer).
       criterion: ``"aeus"`` (the paper), ``"eubo"``, ``"thompson"`` or
         ``"utility"`` (greedy J_t, ablation). ``"eubo"`` and ``"thompson"``
-        fit :func:`april_jax.bayes.laplace` (its default settings) to the
+        fit :func:`april_jax.ranking.bayes.laplace` (its default settings) to the
         archive once per query: ``"eubo"`` ranks candidates by
         ``EUBOValue.log_improvement``, the log of EUBO minus its
         candidate-independent part (the same order as EUBO, without float
@@ -233,10 +234,10 @@ class APRILConfig:
         the results' health CSV), and printed as an information line, not as
         a column of the health table.
       aeus_chunk, aeus_method: how AEUS batches its problems (see
-        :func:`april_jax.criteria.aeus`); the work queue (default) keeps one
+        :func:`april_jax.ranking.criteria.aeus`); the work queue (default) keeps one
         slow problem from holding up a whole chunk.
       aeus_dedup: solve each distinct candidate behaviour vector once (same
-        values; see :func:`april_jax.criteria.aeus`).
+        values; see :func:`april_jax.ranking.criteria.aeus`).
       aeus_warm: the pair problems' warm start, ``"archive"`` (default:
         FISTA from the archive's solution) or ``"path"`` (the active-set
         path, then FISTA where its point fails the gap test; with
@@ -249,7 +250,7 @@ class APRILConfig:
         benchmarks/throughput_loop.py). Same values.
       terminal_cluster: behaviour vectors normalised over the horizon, with
         the steps after death or the goal in one reserved cluster (SPEC §5's
-        ablation; :func:`april_jax.archive.with_terminal`).
+        ablation; :func:`april_jax.ranking.archive.with_terminal`).
       common_random_numbers: the candidates of one self-training call share
         their K trajectory keys (the same deaths and noise for every
         candidate of a fitness call); off by default.
@@ -257,7 +258,7 @@ class APRILConfig:
         the start of self-training: ``"last_winner"`` (the paper: a
         demonstration the expert prefers becomes the best) or ``"utility"``
         (after every answer, the archived demonstration of highest learned
-        utility ⟨w, u⟩, :func:`april_jax.archive.utility_best`, so the
+        utility ⟨w, u⟩, :func:`april_jax.ranking.archive.utility_best`, so the
         RankSVM's soft margin can outvote a single wrong answer).
       equal: what an "equal" answer (:data:`EQUAL`, from a teacher with an
         ``equal`` threshold or a person's ``e``) does: ``"skip"`` (default: no
@@ -333,7 +334,7 @@ class APRILState:
     """The state of R runs (every leaf has a leading run axis R).
 
     Attributes:
-      archive: each run's :class:`~april_jax.archive.Archive`.
+      archive: each run's :class:`~april_jax.ranking.archive.Archive`.
       best_outcome: the env outcome of each run's best demonstration (what
         the expert compares a new demonstration with).
       outcomes: the env outcome of every demonstration, (R, N, ...) per leaf
@@ -366,7 +367,7 @@ class Proposal(NamedTuple):
 
     Attributes:
       theta: (n,) the demonstrated policy's parameters.
-      behaviour: its trajectory's :class:`~april_jax.behaviour.Behaviour`.
+      behaviour: its trajectory's :class:`~april_jax.core.behaviour.Behaviour`.
       outcome: its env outcome (what an emulated expert compares).
       trajectory_sm, trajectory_valid: (T, S), (T,) the trajectory itself, for
         a person to look at.
@@ -412,7 +413,7 @@ class APRILMethod:
       config: :class:`APRILConfig`.
       expert: a jittable expert ``expert(key, new_outcome, best_outcome) ->
         bool`` or an int32 answer code (:data:`YES`, :data:`NO`, :data:`EQUAL`,
-        :data:`SKIP`; :mod:`april_jax.teachers`); default :class:`EmulatedExpert`
+        :data:`SKIP`; :mod:`april_jax.methods.experts`); default :class:`EmulatedExpert`
         of ``env``.
     """
 
@@ -506,7 +507,7 @@ class APRILMethod:
         k = self.num_trajectories
         cfg = self.config
         if cfg.criterion in ("eubo", "thompson"):
-            from april_jax import bayes
+            from april_jax.ranking import bayes
 
             # Once per query, outside the search: the posterior and (Thompson)
             # each run's draw key, fixed for the whole search.
@@ -557,8 +558,8 @@ class APRILMethod:
 
     def _cmaes_search(self, fitness, best, keys):
         """CMA-ES as the self-training optimiser (ablation), batched over runs."""
-        from april_jax import cmaes
-        from april_jax.es import ESResult
+        from april_jax.methods import cmaes
+        from april_jax.core.es import ESResult
 
         n_runs, n = best.shape
         ccfg = cmaes.CMAESConfig(n)

@@ -19,8 +19,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout_jit
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout_jit
 
 __all__ = ["Performance", "default_eval_rollouts", "evaluate"]
 

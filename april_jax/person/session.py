@@ -3,7 +3,7 @@
 One APRIL run (run 0 of ``april run --seed S``) in which every query goes to
 an :class:`Expert` outside jit: a person at the terminal
 (:class:`TerminalExpert`), or one of the jittable emulated experts of
-:mod:`april_jax.loop` (:class:`EmulatedAnswers` wraps ``EmulatedExpert``,
+:mod:`april_jax.methods.loop` (:class:`EmulatedAnswers` wraps ``EmulatedExpert``,
 ``NoisyExpert``, ``BoltzmannExpert``), so a study can put the whole pipeline,
 log included, under a fallible emulated person.
 
@@ -55,11 +55,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.loop import (EQUAL, NO, YES, APRILConfig, APRILMethod, Proposal, _int, _nonfinite,
+from april_jax.methods.loop import (EQUAL, NO, YES, APRILConfig, APRILMethod, Proposal, _int, _nonfinite,
                             answer_code)
-from april_jax.policy import MLPPolicy
-from april_jax.report import write_text_atomic
-from april_jax.rollout import rollout_jit
+from april_jax.core.policy import MLPPolicy
+from april_jax.studies.report import write_text_atomic
+from april_jax.core.rollout import rollout_jit
 
 __all__ = [
     "ANSWERS",
@@ -304,7 +304,7 @@ def _fitness_calls(method: APRILMethod) -> int:
     """Batched fitness evaluations of one self-training search."""
     es = method.config.es
     if method.config.optimizer == "cmaes":
-        from april_jax import cmaes
+        from april_jax.methods import cmaes
         return max(1, es.budget // cmaes.CMAESConfig(method.policy.num_params).popsize)
     return 1 + es.generations
 
@@ -389,7 +389,7 @@ class Expert(Protocol):
 
 @dataclasses.dataclass
 class EmulatedAnswers:
-    """A jittable expert of :mod:`april_jax.loop` behind the :class:`Expert` interface.
+    """A jittable expert of :mod:`april_jax.methods.loop` behind the :class:`Expert` interface.
 
     Its random key is ``fold_in(run key, 1)``, as in :meth:`APRILMethod.step`.
     ``echo``: a stream for one line per answer (None: silent).
@@ -400,7 +400,7 @@ class EmulatedAnswers:
     echo: TextIO | None = None
 
     def ask(self, query: Query) -> str:
-        from april_jax.teachers import answer_name
+        from april_jax.methods.experts import answer_name
         code = int(answer_code(_emulated_answer(self.expert, query.key, query.new.outcome_tree,
                                                 query.best.outcome_tree)))
         ans = answer_name(code)
@@ -514,7 +514,7 @@ def write_view_png(path: str, query: Query) -> bool:
     fig.suptitle(f"query {query.iteration}/{query.total} — new: {_brief(query.new.outcome)}"
                  f"\nbest: {_brief(query.best.outcome)}", fontsize=9)
     fig.tight_layout()
-    from april_jax.report import save_figure
+    from april_jax.studies.report import save_figure
 
     save_figure(fig, path, dpi=100)
     return True
@@ -930,7 +930,7 @@ def replay(log: str, env=None, params=None, config: APRILConfig | None = None,
     elif params is None:
         params = env.default_params()
     if config is None:
-        from april_jax.es import ESConfig
+        from april_jax.core.es import ESConfig
         budget = header.get("budget", ESConfig().budget)
         _int("budget", budget, 1, f"{log}: the header's")
         config = APRILConfig(es=ESConfig(budget=budget))

@@ -3,7 +3,7 @@
 Each (method, setting) pair is R independent runs driven by
 :func:`april_jax.driver.drive` (one jitted step, checkpointed after each step
 when ``out`` is given, resumable). Results go to ``out/results.csv`` in the
-tidy format of :mod:`april_jax.report`, figures to ``out/*.png``, and the
+tidy format of :mod:`april_jax.studies.report`, figures to ``out/*.png``, and the
 summary tables (mean ± standard error, median, success rate) are printed.
 
 ``benchmarks/fig2_cancer.py``, ``benchmarks/fig3_mountain_car.py``, ``april run``
@@ -20,11 +20,11 @@ from typing import Any, Sequence
 import jax
 import numpy as np
 
-from april_jax import report
+from april_jax.studies import report
 from april_jax.driver import drive
-from april_jax.es import ESConfig
-from april_jax.loop import APRILConfig, APRILMethod
-from april_jax.policy import MLPPolicy
+from april_jax.core.es import ESConfig
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.core.policy import MLPPolicy
 
 __all__ = ["LABELS", "METHODS", "make_method", "run_method", "fig2", "fig3", "swarm",
            "IRL_BUDGET", "IRL_ITERATIONS", "NOISE_LEVELS", "SUCCESS", "SWARM_METHODS"]
@@ -36,7 +36,7 @@ LABELS = {"april": "APRIL", "irl": "IRL", "irl-goal": "IRL+terminal+closest",
           "cmaes": "CMA-ES", "onebit": "(1+1)-ES one-bit", "april-utility": "APRIL, plain J_t"}
 """``irl`` is SPEC §6's reading; ``irl-goal`` its strongest honest variant: a
 terminal feature (the goal on mountain car, death on cancer) and Abbeel & Ng's
-final selection of the policy closest to μ_E (see :mod:`april_jax.irl`)."""
+final selection of the policy closest to μ_E (see :mod:`april_jax.methods.irl`)."""
 
 IRL_BUDGET = 2000
 """Fig. 2's policy-search budget per iteration of ``irl-goal`` (the strongest
@@ -80,9 +80,9 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     ``irl_budget`` the policy-search budget per iteration of ``irl-goal``, the
     strongest honest IRL (default ``budget``; ``irl``, SPEC §6's reading,
     always uses ``budget``), ``best`` APRIL's best rule
-    (:data:`april_jax.loop.BEST_RULES`; default ``APRILConfig``'s), ``equal``
-    what APRIL does with an "equal" answer (:data:`april_jax.loop.EQUAL_RULES`),
-    ``criterion`` APRIL's self-training criterion (:data:`april_jax.loop.CRITERIA`;
+    (:data:`april_jax.methods.loop.BEST_RULES`; default ``APRILConfig``'s), ``equal``
+    what APRIL does with an "equal" answer (:data:`april_jax.methods.loop.EQUAL_RULES`),
+    ``criterion`` APRIL's self-training criterion (:data:`april_jax.methods.loop.CRITERIA`;
     default ``"aeus"``, ``"utility"`` for ``april-utility``), ``eps`` the ε of
     APRIL's sensorimotor clusters (default ``APRILConfig``'s, SPEC §2's 0.5).
     """
@@ -108,7 +108,7 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
         return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit, **cap),
                            expert=expert)
     if name in ("irl", "irl-goal"):
-        from april_jax.irl import IRLConfig, IRLMethod
+        from april_jax.methods.irl import IRLConfig, IRLMethod
         strong = dict(terminal_feature=True, select="closest") if name == "irl-goal" else {}
         if capacity is not None:
             strong["capacity"] = capacity
@@ -117,9 +117,9 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
         cfg = irl_config if irl_config is not None else IRLConfig(es=irl_es, **strong)
         return IRLMethod(env=env, policy=policy, config=cfg)
     if name == "cmaes":
-        from april_jax.cmaes import CMAESMethod
+        from april_jax.methods.cmaes import CMAESMethod
         return CMAESMethod.for_env(env, policy)
-    from april_jax.cmaes import OneBitMethod
+    from april_jax.methods.cmaes import OneBitMethod
     return OneBitMethod.for_env(env, policy)
 
 
@@ -315,7 +315,7 @@ SWARM_SNAPSHOTS = (1, 10, 20, 40)
 def _random_search(env, params, runs: int, points: int, seed: int, pool: int = 1000):
     """θ ~ N(0, I) policies: the metric of ``pool`` of them, and R random-search
     curves (the best of the first i of ``points`` random policies, by the expert)."""
-    from april_jax.rollout import rollout_jit
+    from april_jax.core.rollout import rollout_jit
 
     policy = MLPPolicy.for_env(env)
     key = jax.random.fold_in(jax.random.key(seed), 7919)
@@ -352,7 +352,7 @@ def _final_thetas(name: str, state) -> np.ndarray:
 def _layout_values(env, params, thetas, seed: int, layouts: int = SWARM_LAYOUTS) -> np.ndarray:
     """(P,) each policy's metric averaged over ``layouts`` random start layouts
     (the same layouts for every policy)."""
-    from april_jax.evaluate import evaluate
+    from april_jax.core.evaluate import evaluate
 
     moved = dataclasses.replace(env, random_start=True)
     thetas = jax.numpy.asarray(thetas, jax.numpy.float32)
@@ -362,8 +362,8 @@ def _layout_values(env, params, thetas, seed: int, layouts: int = SWARM_LAYOUTS)
 
 def _print_sensitivity(env, params, policy, theta, recorded: float) -> None:
     """Run 0's final policy, rolled out four ways: how chaotic the contacts are."""
-    from april_jax.evaluate import evaluate
-    from april_jax.swarm_views import value_of
+    from april_jax.core.evaluate import evaluate
+    from april_jax.studies.swarm_views import value_of
 
     def alone(th):
         th = jax.numpy.asarray(th, jax.numpy.float32)[None]
@@ -392,7 +392,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
     rollout throughput and APRIL's per-iteration wall time per target.
     """
     import envs
-    from april_jax.rollout import rollout_jit
+    from april_jax.core.rollout import rollout_jit
 
     for t in targets:
         if t not in envs.SWARM_TARGETS:
@@ -427,7 +427,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
         rand_metric, rand_curve = _random_search(env, params, runs, iterations, seed)
         info["random"][target] = rand_metric
         if any(m.startswith("irl") for m in methods):
-            from april_jax.reference import reference_policy, load_reference
+            from april_jax.methods.reference import reference_policy, load_reference
 
             reference_policy(env, params)  # searched once, then read from the cache
             ref = load_reference(env, params)
@@ -471,7 +471,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
         info.setdefault("layouts", {})[target] = robust
         panels.append((f"swarm, {target} ({num_robots} robots)", row))
         if snaps:
-            from april_jax.swarm_views import value_of
+            from april_jax.studies.swarm_views import value_of
 
             p = env.paths(policy, policy.init(jax.random.key(seed + 1)), params)
             pics = [(f"a random θ: {value_of(p, target):.2f}", p)]
@@ -505,7 +505,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
         print(f"wrote {path}" + (f" and {os.path.join(out, 'swarm.png')}" if wrote else
                                  " (install the [plot] extra for the figures)"))
         if rows:
-            from april_jax import swarm_views
+            from april_jax.studies import swarm_views
 
             radius = envs.make("swarm", num_robots=num_robots)[0].radius
             if swarm_views.plot_paths(os.path.join(out, "swarm_paths.png"), rows, radius):

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from april_jax.policy import MLPPolicy
+from april_jax.core.policy import MLPPolicy
 from april_jax._checks import check_positive_int
 
 

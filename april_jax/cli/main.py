@@ -11,9 +11,9 @@
 ``run`` drives one method for R independent runs (checkpointed after every
 step in ``DIR/checkpoints``, ``--resume`` continues), prints a summary table
 and writes ``DIR/results.csv``; for APRIL, ``--expert`` picks a simulated
-teacher (:func:`april_jax.teachers.parse`: ``flip=P``, ``boltzmann=B``,
+teacher (:func:`april_jax.methods.experts.parse`: ``flip=P``, ``boltzmann=B``,
 ``equal=T``, ``skip=T`` or several joined by commas, a B-Pref SimTeacher),
-``--best`` and ``--equal`` the :class:`~april_jax.loop.APRILConfig` rules.
+``--best`` and ``--equal`` the :class:`~april_jax.methods.loop.APRILConfig` rules.
 ``reproduce`` runs the paper's Fig. 2 and
 Fig. 3 studies (``--quick``: 11 runs, noise 0 and 0.1) and writes their CSVs
 and figures. Compiled programs are cached in ``~/.cache/april_jax/xla``
@@ -23,13 +23,13 @@ and figures. Compiled programs are cached in ``~/.cache/april_jax/xla``
 emulated, possibly fallible one: ``--expert emulated|SPEC``, a teacher as for ``run``),
 appending every answer to the JSON Lines ``--log`` and resuming from it;
 ``replay`` rebuilds the archive and the learned utility from a log (see
-:mod:`april_jax.interactive`).
+:mod:`april_jax.person.session`).
 
     april interactive --env ENV --log FILE [--iterations N]
                       [--seed S] [--budget B] [--expert person] [--no-figure]
     april replay FILE [--json OUT]
 
-``web`` serves the same session as a local page (:mod:`april_jax.web`): the two
+``web`` serves the same session as a local page (:mod:`april_jax.person.web`): the two
 behaviours animated side by side in physical units, answered by buttons or keys.
 
     april web --env ENV --log FILE [--iterations N] [--seed S] [--budget B]
@@ -96,8 +96,8 @@ def _demo(args) -> int:
     import jax
 
     import envs
-    from april_jax.policy import MLPPolicy
-    from april_jax.rollout import rollout
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import rollout
 
     env, params = envs.make(args.env)
     policy = MLPPolicy.for_env(env)
@@ -159,7 +159,7 @@ def _demo(args) -> int:
                 title=f"{args.policies} random policies")
     fig.tight_layout()
     path = os.path.join(args.out, f"demo_{args.env}.png")
-    from april_jax.report import save_figure
+    from april_jax.studies.report import save_figure
 
     save_figure(fig, path)
     print(f"  wrote {path}")
@@ -192,7 +192,8 @@ def _run(args) -> int:
     import dataclasses
 
     import envs
-    from april_jax import report, studies
+    from april_jax.studies import report
+    from april_jax.studies import paper as studies
 
     swarm_options = {k: v for k, v in (("target", args.target), ("num_robots", args.robots))
                      if v is not None}
@@ -224,7 +225,7 @@ def _run(args) -> int:
                   f"{args.method})", file=sys.stderr)
             return 2
         if args.expert is not None:
-            from april_jax import teachers
+            from april_jax.methods import experts as teachers
             try:
                 env = teachers.env_for(args.expert, env)
                 april_options["expert"] = teachers.parse(args.expert, env, params)
@@ -267,7 +268,7 @@ def _run(args) -> int:
 def _reproduce(args) -> int:
     import time
 
-    from april_jax import studies
+    from april_jax.studies import paper as studies
 
     _compile_cache()
     runs = args.runs or (11 if args.quick else 101)
@@ -287,10 +288,10 @@ def _reproduce(args) -> int:
 
 
 def _expert_spec(text):
-    """``person`` or a teacher (:func:`april_jax.teachers.parse`): ``emulated``, or
+    """``person`` or a teacher (:func:`april_jax.methods.experts.parse`): ``emulated``, or
     ``KEY=VALUE[,KEY=VALUE...]`` with KEY among eps/flip, beta/boltzmann, equal,
     skip, gamma; the syntax and ranges are checked here, before any env or compile."""
-    from april_jax import teachers
+    from april_jax.methods import experts as teachers
 
     text = text.strip()
     if text == "person":
@@ -305,7 +306,7 @@ def _expert_spec(text):
 def _session_arguments(p: argparse.ArgumentParser) -> None:
     """The options ``april interactive`` and ``april web`` share, each defaulting
     to the log's: --seed, --best, --equal, --budget."""
-    from april_jax.loop import BEST_RULES, EQUAL_RULES
+    from april_jax.methods.loop import BEST_RULES, EQUAL_RULES
 
     p.add_argument("--seed", type=_int_at_least("--seed", 0), default=None,
                    help="the run's seed (default 0, or the log's)")
@@ -342,9 +343,9 @@ def _open_session(args, prog: str, live: dict):
     the same command (or the other one) resumes the same session.
     """
     import envs
-    from april_jax import interactive as ia
-    from april_jax.es import ESConfig
-    from april_jax.loop import APRILConfig
+    from april_jax.person import session as ia
+    from april_jax.core.es import ESConfig
+    from april_jax.methods.loop import APRILConfig
 
     log = args.log
     header = None
@@ -413,7 +414,7 @@ def _saved(log: str, live: dict) -> str:
         n = live["session"].done
     else:
         try:
-            from april_jax.interactive import read_log
+            from april_jax.person.session import read_log
             n = len(read_log(log).answers)
         except Exception:
             n = 0
@@ -429,8 +430,8 @@ def _interactive(args) -> int:
         return _saved(log, live)
 
     try:
-        from april_jax import interactive as ia
-        from april_jax import teachers
+        from april_jax.person import session as ia
+        from april_jax.methods import experts as teachers
 
         fields = None if args.expert == "person" else teachers.parse_fields(args.expert)
         if fields and fields.get("gamma", 1.0) < 1.0:
@@ -483,7 +484,7 @@ def _web(args) -> int:
     live = {}
     try:
         try:
-            from april_jax import web
+            from april_jax.person import web
         except ImportError as err:
             print(f"april web: needs the [web] extra (pip install 'april-jax[web]'): {err}",
                   file=sys.stderr)
@@ -517,7 +518,7 @@ def _web(args) -> int:
 
 def _replay(args) -> int:
     try:
-        from april_jax import interactive as ia
+        from april_jax.person import session as ia
         try:
             rep = ia.replay(args.log, notify=lambda m: print(m))
         except (ia.LogError, ValueError) as err:
@@ -525,7 +526,7 @@ def _replay(args) -> int:
             return 2
         print(rep.summary())
         if args.json:
-            from april_jax.report import write_text_atomic
+            from april_jax.studies.report import write_text_atomic
             write_text_atomic(args.json, json.dumps(rep.as_dict(), indent=1) + "\n")
             print(f"wrote {args.json}")
         return 0
@@ -544,9 +545,9 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--out", default="results")
 
-    from april_jax import studies as studies_mod
-    from april_jax.loop import BEST_RULES, CRITERIA, EQUAL_RULES
-    from april_jax.studies import METHODS
+    from april_jax.studies import paper as studies_mod
+    from april_jax.methods.loop import BEST_RULES, CRITERIA, EQUAL_RULES
+    from april_jax.studies.paper import METHODS
 
     run = sub.add_parser("run", help="R independent runs of one method; results.csv and a table")
     run.add_argument("--env", required=True, type=_env_name,

@@ -18,10 +18,10 @@ function of θ):
   ``preference="survival"`` a death scores below every survivor, later deaths
   above earlier ones, so the mean over rollouts puts the survival rate first).
 
-The optimiser is :func:`april_jax.es.one_plus_lambda` (several chains side by
+The optimiser is :func:`april_jax.core.es.one_plus_lambda` (several chains side by
 side, all from θ ~ N(0, I)) with a σ floor, run for ``rounds`` independent
 rounds; the best θ over the rounds is kept. Its true performance is then
-measured with :func:`april_jax.evaluate.evaluate` on a separate key and
+measured with :func:`april_jax.core.evaluate.evaluate` on a separate key and
 stored beside θ.
 
 Cache: one small ``.npz`` per (env, params) holding ``theta`` (n,) float32
@@ -49,11 +49,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax import es
+from april_jax.core import es
 from april_jax._checks import check_int
-from april_jax.evaluate import evaluate
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout_jit
+from april_jax.core.evaluate import evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout_jit
 
 __all__ = [
     "FORMAT_VERSION",
@@ -72,7 +72,7 @@ __all__ = [
 FORMAT_VERSION: int = 1
 """Version of the cache file layout; a file with another version is regenerated."""
 
-DEFAULT_CACHE_DIR: str = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
+DEFAULT_CACHE_DIR: str = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
 """The package's ``data/`` folder (the shipped references)."""
 
 REPORT_ROLLOUTS: int = 1000
@@ -138,7 +138,7 @@ class ReferenceSearch:
         self.es_config()  # the budget must cover one generation of every chain
 
     def es_config(self) -> es.ESConfig:
-        """The :class:`~april_jax.es.ESConfig` of one round."""
+        """The :class:`~april_jax.core.es.ESConfig` of one round."""
         try:
             return es.ESConfig(popsize=self.popsize, budget=self.budget, sigma0=float(self.sigma0),
                                restarts=self.chains - 1, sigma_min=float(self.sigma_min),

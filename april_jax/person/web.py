@@ -1,13 +1,13 @@
 """``april web``: the interactive session as a local web page.
 
 The page shows the two behaviours of a query side by side, animated in
-physical units (:mod:`april_jax.web_views`), and takes the person's answers.
-Behind it is the terminal's :class:`~april_jax.interactive.Session`, unchanged:
+physical units (:mod:`april_jax.person.views`), and takes the person's answers.
+Behind it is the terminal's :class:`~april_jax.person.session.Session`, unchanged:
 the same JSON Lines log, resume and ``april replay``, so a session begun in the
 terminal goes on in the page and back, bit for bit.
 
 **Server.** Starlette on uvicorn (the ``[web]`` extra); the page is three
-files shipped in ``april_jax/web_static`` (no CDN, no build step). It speaks
+files shipped in ``april_jax/person/web_static`` (no CDN, no build step). It speaks
 JSON with named fields:
 
 * ``GET /`` the page; ``GET /app.js``, ``GET /style.css`` its code;
@@ -42,8 +42,8 @@ import time
 import traceback
 from typing import Callable
 
-from april_jax import interactive as ia
-from april_jax import web_views
+from april_jax.person import session as ia
+from april_jax.person import views as web_views
 
 __all__ = ["WebSession", "make_app", "serve"]
 
@@ -61,7 +61,7 @@ def query_id(iteration: int, candidate: str) -> str:
 
 
 class WebSession:
-    """A :class:`~april_jax.interactive.Session` served to a page: one open query at a time.
+    """A :class:`~april_jax.person.session.Session` served to a page: one open query at a time.
 
     Self-training runs in a worker thread; :meth:`state` and :meth:`answer`
     are safe to call from any thread.
@@ -259,7 +259,7 @@ def _result(rec: dict, duplicate: bool, answers: int) -> dict:
 # --------------------------------------------------------------------------
 
 def _static(name: str) -> str:
-    return (importlib.resources.files("april_jax") / "web_static" / name).read_text("utf-8")
+    return (importlib.resources.files("april_jax.person") / "web_static" / name).read_text("utf-8")
 
 
 _HEADERS = [(b"cache-control", b"no-store"), (b"x-content-type-options", b"nosniff"),

@@ -14,7 +14,7 @@ and ``−d``; for ``‖d‖² ≥ 1/C`` their solutions are ``±d/‖d‖²`` wi
 behaviour most unlike ``u_0`` (SPEC §1).
 
 Maximise both criteria (APRIL maximises). The eEUS, Random and Max-Coord
-baselines of the artificial study live in :mod:`april_jax.version_space`.
+baselines of the artificial study live in :mod:`april_jax.ranking.version_space`.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from april_jax import ranksvm
-from april_jax.archive import Ranking
+from april_jax.ranking import ranksvm
+from april_jax.ranking.archive import Ranking
 
 
 class AEUSValue(NamedTuple):
@@ -49,7 +49,7 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
     """AEUS (Eq. (ct)) of candidates against a ranking with at least one vector.
 
     Args:
-      ranking: the archive's :class:`~april_jax.archive.Ranking` (``count ≥ 1``).
+      ranking: the archive's :class:`~april_jax.ranking.archive.Ranking` (``count ≥ 1``).
       candidates: (..., K, D') behaviour vectors, K trajectories per candidate,
         ``D' ≥ ranking.dim`` (archived vectors are zero-padded: they are 0 on
         the candidates' private cluster dimensions).
@@ -158,4 +158,4 @@ def utility(ranking: Ranking, candidates: jax.Array) -> jax.Array:
     return jnp.mean(candidates @ w, axis=-1)
 
 
-from april_jax.bayes import eubo, thompson  # noqa: E402  (the Bayesian family, issue 21)
+from april_jax.ranking.bayes import eubo, thompson  # noqa: E402  (the Bayesian family, issue 21)

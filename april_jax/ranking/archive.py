@@ -35,8 +35,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from april_jax import ranksvm
-from april_jax.behaviour import Behaviour, Clusters, commit, init_clusters
+from april_jax.ranking import ranksvm
+from april_jax.core.behaviour import Behaviour, Clusters, commit, init_clusters
 from april_jax._checks import check_positive_int, pytree_dataclass
 
 

@@ -25,7 +25,7 @@ The projection method, one run::
       μ_i = μ(θ_i)                   (demonstrated: its clusters become shared)
       μ̄_i = μ̄_{i−1} + t_i (μ_i − μ̄_{i−1}),                             (A&N Eq. 3)
             t_i = ⟨μ_i − μ̄_{i−1}, μ_E − μ̄_{i−1}⟩ / ‖μ_i − μ̄_{i−1}‖²  (0 if ‖·‖ = 0)
-      record the true performance of θ_i (april_jax.evaluate)
+      record the true performance of θ_i (april_jax.core.evaluate)
 
 ``μ̄_i`` is the orthogonal projection of ``μ_E`` on the line through
 ``μ̄_{i−1}`` and ``μ_i``, so ``‖μ_E − μ̄_i‖`` never increases (``distance``).
@@ -51,7 +51,7 @@ reading allows:
   so it is a *death feature*: the method then matches the expert's death
   rate (the reference survives about half the time at σ = 0) — it cannot ask
   for better than the expert.
-* ``es``: the policy search's :class:`~april_jax.es.ESConfig` (budget …).
+* ``es``: the policy search's :class:`~april_jax.core.es.ESConfig` (budget …).
 * ``select="closest"``: record, instead of θ_i, the policy among θ_0 … θ_i
   whose μ is closest to μ_E (Abbeel & Ng's final selection step, using only
   μ_E — no extra expert information).
@@ -74,9 +74,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax import es
+from april_jax.core import es
 from april_jax._checks import pytree_dataclass
-from april_jax.behaviour import (
+from april_jax.core.behaviour import (
     DEFAULT_CAPACITY,
     DEFAULT_EPS,
     Clusters,
@@ -84,9 +84,9 @@ from april_jax.behaviour import (
     _commit_impl,
     default_private_capacity,
 )
-from april_jax.evaluate import Performance, default_eval_rollouts, evaluate
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout_jit
+from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout_jit
 
 __all__ = [
     "IRLConfig",
@@ -130,7 +130,7 @@ class IRLConfig:
       common_random_numbers: the candidates of one ES generation meet the
         same K noise streams (lower-variance comparisons).
       eval_rollouts: rollouts of the recorded performance; ``None``:
-        :func:`~april_jax.evaluate.default_eval_rollouts` (100 or 1).
+        :func:`~april_jax.core.evaluate.default_eval_rollouts` (100 or 1).
     """
 
     es: es.ESConfig = DEFAULT_ES
@@ -289,7 +289,7 @@ class IRLMethod:
       policy: the network.
       config: :class:`IRLConfig`.
       reference_theta: the expert's θ as a tuple of floats (n,); ``None``:
-        :func:`april_jax.reference.reference_policy` for the ``params`` given
+        :func:`april_jax.methods.reference.reference_policy` for the ``params`` given
         to :meth:`init` (read from the cache in ``reference_cache_dir``).
       reference_cache_dir: cache folder when ``reference_theta`` is ``None``.
       points_per_step: x-axis points per :meth:`step` (one IRL iteration = 1).
@@ -360,7 +360,7 @@ class IRLMethod:
     def _reference(self, params: Any) -> np.ndarray:
         if self.reference_theta is not None:
             return np.asarray(self.reference_theta, np.float32)
-        from april_jax.reference import reference_policy  # only when needed
+        from april_jax.methods.reference import reference_policy  # only when needed
 
         return reference_policy(self.env, params, cache_dir=self.reference_cache_dir, policy=self.policy)
 
@@ -473,7 +473,7 @@ def run_irl(env: Any, params: Any, key: jax.Array, runs: int, iterations: int, *
       reference_cache_dir: where the cached reference lives.
 
     Returns:
-      :class:`~april_jax.evaluate.Performance` with fields (R, iterations):
+      :class:`~april_jax.core.evaluate.Performance` with fields (R, iterations):
       point i is the recorded policy's true performance after i + 1 iterations.
     """
     if _bad_int(iterations, 1):

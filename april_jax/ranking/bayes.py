@@ -1,13 +1,13 @@
 """A Bayesian acquisition family: a Laplace posterior on w, EUBO and Thompson.
 
-AEUS (:mod:`april_jax.criteria`) approximates the expected utility of
+AEUS (:mod:`april_jax.ranking.criteria`) approximates the expected utility of
 selection with a RankSVM solution and 1/F. This module reads the same
 quantity the modern way (issue 21; Lin et al. 2022, BoTorch's
 ``AnalyticExpectedUtilityOfBestOption``): a posterior over the utility
 weights ``w`` learned from the expert's answers, and the expected utility of
 the better of two options under it.
 
-Model. Constraint ``i`` of a :class:`~april_jax.archive.Ranking` has the row
+Model. Constraint ``i`` of a :class:`~april_jax.ranking.archive.Ranking` has the row
 ``d_i = u[winner_i] − u[loser_i]`` (masked rows are absent). The answers are
 Bradley–Terry (logistic) comparisons and the prior is an isotropic Gaussian::
 
@@ -15,8 +15,8 @@ Bradley–Terry (logistic) comparisons and the prior is an isotropic Gaussian::
 
 with ``s`` the ``temperature`` and ``σ_p`` the ``prior_scale``. Logistic
 rather than probit: it is the answer model of the fallible teachers
-(:class:`april_jax.loop.BoltzmannExpert`, B-Pref's ``SimTeacher`` in
-:mod:`april_jax.teachers`), on the utility instead of the env's score, and it
+(:class:`april_jax.methods.loop.BoltzmannExpert`, B-Pref's ``SimTeacher`` in
+:mod:`april_jax.methods.experts`), on the utility instead of the env's score, and it
 is log-concave, so Newton's method on the MAP needs no line search in practice
 (tests/test_eubo.py: converged in 20 steps up to σ_p / s = 60).
 Only the ratio ``σ_p / s`` changes which candidate a criterion prefers:
@@ -65,7 +65,7 @@ from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import erfcx
 
 from april_jax._checks import check_int, pytree_dataclass
-from april_jax.archive import Ranking
+from april_jax.ranking.archive import Ranking
 from envs.base import check_concrete
 
 PRIOR_SCALE = 1.0
@@ -149,7 +149,7 @@ def laplace(ranking: Ranking, prior_scale=PRIOR_SCALE, temperature=TEMPERATURE,
     """The Laplace posterior on ``w`` from one ranking's constraints (module docstring).
 
     Args:
-      ranking: one run's :class:`~april_jax.archive.Ranking` (vmap for a batch);
+      ranking: one run's :class:`~april_jax.ranking.archive.Ranking` (vmap for a batch);
         any count, an empty one included (the posterior is then the prior).
       prior_scale: σ_p > 0 of the prior N(0, σ_p² I).
       temperature: s > 0 of the likelihood σ(⟨w, d⟩ / s).
@@ -263,7 +263,7 @@ def eubo(ranking: Ranking, candidates: jax.Array, prior_scale=PRIOR_SCALE,
     like AEUS's ``2‖u − u_best‖²`` the behaviour most unlike the best first.
 
     Args:
-      ranking: one run's :class:`~april_jax.archive.Ranking` (vmap for a batch).
+      ranking: one run's :class:`~april_jax.ranking.archive.Ranking` (vmap for a batch).
       candidates: (..., K, D') behaviour vectors, ``D' ≥ ranking.dim``
         (archived vectors are 0 on the candidates' private dimensions, where
         the posterior is the prior).

@@ -1,10 +1,10 @@
 """What the web page draws: a demonstration re-traced in physical units.
 
-A :class:`~april_jax.interactive.Shown` demonstration holds what the learner
+A :class:`~april_jax.person.session.Shown` demonstration holds what the learner
 saw: the scaled sensorimotor vectors (SPEC §2). A person wants the world
 instead — the car on its hill, a patient's months, robots on a plane — so
 :func:`trace` rolls the demonstrated policy out once more with the
-demonstration's own key, exactly as :func:`april_jax.rollout.rollout_jit`
+demonstration's own key, exactly as :func:`april_jax.core.rollout.rollout_jit`
 does for one trajectory (same keys, same batched policy layout), and keeps
 the physical state of every step. :func:`view` turns that into the JSON the
 page animates.
@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.rollout import num_agents
+from april_jax.core.rollout import num_agents
 
 __all__ = ["Trace", "trace", "view", "thumbnail"]
 
@@ -146,7 +146,7 @@ def _learner_series(env, tr: Trace) -> list[dict]:
 
 
 def view(env, params, policy, shown) -> dict:
-    """The page's JSON for one demonstration (a :class:`~april_jax.interactive.Shown`).
+    """The page's JSON for one demonstration (a :class:`~april_jax.person.session.Shown`).
 
     Keys: ``kind`` (``mountain_car``, ``cancer``, ``swarm`` or ``series``),
     ``frames`` (how many time points to animate), ``time`` (``label``,

@@ -93,7 +93,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax import _linalg
+from april_jax.ranking import _linalg
 from april_jax._checks import float_dtype
 
 __all__ = [

@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from april_jax.report import save_figure
+from april_jax.studies.report import save_figure
 
 __all__ = ["plot_paths", "value_of", "write_gif"]
 

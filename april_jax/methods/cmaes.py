@@ -40,7 +40,7 @@ demonstrated trajectory, one x-axis point) and ranked by the expert's hidden
 criterion: the number of others each one beats in the λ×λ ``env.prefers``
 matrix, ties broken by index. The best trajectory so far (the first one, then
 whichever the expert prefers to it) is tracked, and after each trajectory the
-true performance of its policy is recorded (:func:`april_jax.evaluate.evaluate`
+true performance of its policy is recorded (:func:`april_jax.core.evaluate.evaluate`
 with one fixed evaluation key per run, so the curve moves only when the best
 changes).
 
@@ -76,9 +76,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from april_jax._checks import check_positive_int
-from april_jax.evaluate import Performance, default_eval_rollouts, evaluate
-from april_jax.policy import MLPPolicy
-from april_jax.rollout import rollout_jit
+from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout_jit
 
 __all__ = [
     "CMAESConfig",

@@ -2,13 +2,13 @@
 
 B-Pref ("SimTeacher") describes a fallible person by six teachers, each reading
 the two trajectories' scores ``s(new)``, ``s(best)`` (the env's trajectory
-score, :func:`april_jax.reference.trajectory_score`, larger is better, in the
+score, :func:`april_jax.methods.reference.trajectory_score`, larger is better, in the
 env's own units: steps on mountain car, M + W on cancer):
 
 * :func:`Mistake` ``(eps)``: the right answer, flipped with probability ``eps``
-  (:class:`april_jax.loop.NoisyExpert`);
+  (:class:`april_jax.methods.loop.NoisyExpert`);
 * :func:`Rational` ``(beta)``: "new is better" with probability
-  ``sigmoid((s(new) − s(best)) / beta)`` (:class:`april_jax.loop.BoltzmannExpert`;
+  ``sigmoid((s(new) − s(best)) / beta)`` (:class:`april_jax.methods.loop.BoltzmannExpert`;
   ``beta`` is a temperature in score units, B-Pref's β is its inverse);
 * :func:`Equal` ``(threshold)``: "equal" when ``|s(new) − s(best)| < threshold``;
 * :func:`Skip` ``(threshold)``: no answer when both scores are ``≤ threshold``;
@@ -22,7 +22,7 @@ env's own units: steps on mountain car, M + W on cancer):
   overrides the result.
 
 Every teacher is a frozen, hashable, jittable ``teacher(key, new_outcome,
-best_outcome)`` returning an int32 answer code (:data:`april_jax.loop.YES`,
+best_outcome)`` returning an int32 answer code (:data:`april_jax.methods.loop.YES`,
 ``NO``, ``EQUAL``, ``SKIP``) or a bool; APRIL's loop takes either.
 :func:`parse` reads the CLI's ``--expert`` specification (and :func:`env_for`
 wraps the env for a myopic one).
@@ -38,7 +38,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from april_jax.loop import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert
+from april_jax.methods.loop import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert
 
 __all__ = ["SimTeacher", "Equal", "Skip", "Myopic", "Mistake", "Rational", "parse",
            "parse_fields", "env_for", "SPEC_KEYS", "answer_name"]
@@ -103,9 +103,9 @@ class SimTeacher:
         :class:`envs.Discounted` with this γ (skip and equal read the
         undiscounted score, as in B-Pref).
       eps: probability in [0, 1] of flipping the yes/no answer (a mistake).
-      skip: no answer (:data:`~april_jax.loop.SKIP`) when both scores are
+      skip: no answer (:data:`~april_jax.methods.loop.SKIP`) when both scores are
         ``≤ skip``; None (default) never skips.
-      equal: "equal" (:data:`~april_jax.loop.EQUAL`) when the scores differ by
+      equal: "equal" (:data:`~april_jax.methods.loop.EQUAL`) when the scores differ by
         less than ``equal`` (≥ 0; 0, the default, never).
       params: the env params the score reads (default ``env.default_params()``;
         hashable).
@@ -141,7 +141,7 @@ class SimTeacher:
         if not math.isfinite(float(self.equal)):
             raise ValueError(f"{where}: equal must be a finite number >= 0, got {self.equal!r}")
         object.__setattr__(self, "params", _hashable_params(self.env, self.params, where))
-        from april_jax.reference import has_trajectory_score
+        from april_jax.methods.reference import has_trajectory_score
         if (self.beta is not None or self.skip is not None or self.equal > 0) and \
                 not has_trajectory_score(self.env):
             raise ValueError(f"{where}: env {self.env.name!r} has no trajectory score; give it "
@@ -150,7 +150,7 @@ class SimTeacher:
             _check_myopic(self.env, self.gamma, where)
 
     def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
-        from april_jax.reference import trajectory_score
+        from april_jax.methods.reference import trajectory_score
         u_rational, u_mistake = jax.random.uniform(key, (2,))
         needs_score = self.beta is not None or self.skip is not None or self.equal > 0
         if needs_score:
@@ -199,12 +199,12 @@ def Myopic(env: Any, gamma: float, params: Any = None) -> SimTeacher:
 
 
 def Mistake(env: Any, eps: float) -> NoisyExpert:
-    """B-Pref's "mistake" teacher: :class:`~april_jax.loop.NoisyExpert` ``(env, flip=eps)``."""
+    """B-Pref's "mistake" teacher: :class:`~april_jax.methods.loop.NoisyExpert` ``(env, flip=eps)``."""
     return NoisyExpert(env, eps)
 
 
 def Rational(env: Any, beta: float, params: Any = None) -> BoltzmannExpert:
-    """B-Pref's rational (Bradley–Terry) teacher: :class:`~april_jax.loop.BoltzmannExpert`
+    """B-Pref's rational (Bradley–Terry) teacher: :class:`~april_jax.methods.loop.BoltzmannExpert`
     ``(env, beta)``, ``beta`` a temperature in score units (B-Pref's β is ``1 / beta``)."""
     return BoltzmannExpert(env, beta, params)
 
@@ -221,8 +221,8 @@ def parse(spec: str, env: Any, params: Any = None) -> Any:
     ``emulated`` is the env's expert; otherwise comma-separated ``KEY=VALUE``
     settings of :class:`SimTeacher`: ``eps`` (alias ``flip``, ``mistake``),
     ``beta`` (``boltzmann``, ``rational``), ``equal``, ``skip``, ``gamma``
-    (``myopic``). One ``flip=P`` alone is :class:`~april_jax.loop.NoisyExpert`
-    and one ``boltzmann=B`` alone :class:`~april_jax.loop.BoltzmannExpert`
+    (``myopic``). One ``flip=P`` alone is :class:`~april_jax.methods.loop.NoisyExpert`
+    and one ``boltzmann=B`` alone :class:`~april_jax.methods.loop.BoltzmannExpert`
     (the answers the robustness study measured); anything else is a
     :class:`SimTeacher`. Raises ``ValueError`` naming the bad setting.
     """

@@ -1,0 +1,5 @@
+"""The ``april`` console script."""
+
+from april_jax.cli.main import main
+
+__all__ = ["main"]
