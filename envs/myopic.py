@@ -14,7 +14,7 @@ in its state, so its outcome holds ``discounted = Σ_t γ^(n−1−t) r_t`` besi
 the wrapped env's own outcome. Everything else (the dynamics, the policy's
 inputs, the sensorimotor vectors, the expert, the metric) is the wrapped env's,
 so APRIL's results on ``Discounted(env, γ)`` with the emulated expert are those
-on ``env``. :func:`april_jax.teachers.Myopic` reads ``discounted``.
+on ``env``. :func:`april_jax.methods.experts.Myopic` reads ``discounted``.
 
 Per-step scores here: cancer, ``(M + W)_t − (M + W)_{t+1}`` (they sum to
 ``(M + W)_0 − (M + W)_T``, the score −(M + W)_T up to the constant start;
@@ -148,7 +148,7 @@ class Discounted:
         return self.env.report(outcome.inner)
 
     def score(self, outcome: DiscountedOutcome, params):
-        from april_jax.reference import trajectory_score
+        from april_jax.methods.reference import trajectory_score
         return trajectory_score(self.env, outcome.inner, params)
 
 
