@@ -47,6 +47,7 @@ on every agent: its observation is (N, obs_dim) and its action (N, action_dim);
 from __future__ import annotations
 
 import dataclasses
+import math
 import numbers
 from typing import Any, Generic, NamedTuple, TypeVar
 
@@ -134,6 +135,76 @@ def check_int(name: str, value: Any, minimum: int, where: str, *,
 def check_positive_int(name: str, value: Any, where: str) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer (not a bool) >= 1."""
     check_int(name, value, 1, where)
+
+
+def check_real(name: str, value: Any, where: str, *, low: float | None = None,
+               high: float | None = None, low_open: bool = False, high_open: bool = False,
+               allow_none: bool = False) -> float | None:
+    """Return ``value`` as a float; raise unless it is a real number in range.
+
+    The one "a real number, not a bool, not NaN" check of the project (the envs
+    use it; ``april_jax._checks`` re-exports it).
+
+    Args:
+      name: the parameter's name, as the user spells it.
+      value: what the user gave.
+      where: the function or class the message names, e.g. ``"APRILConfig"``.
+      low, high: the bounds (``None``: unbounded on that side).
+      low_open, high_open: exclude the bound itself.
+      allow_none: accept ``None`` (returned as is).
+
+    Returns:
+      ``float(value)``, or ``None`` when ``allow_none`` and ``value is None``.
+
+    Raises:
+      TypeError: ``value`` is a bool, a string or any non-real (a NumPy or JAX
+        scalar of a real dtype is accepted).
+      ValueError: ``value`` is NaN or outside the range.
+    """
+    if allow_none and value is None:
+        return None
+    rng = _range_text(low, high, low_open, high_open)
+    if isinstance(value, (np.ndarray, jax.Array)) and np.shape(value) == () and not isinstance(
+            value, jax.core.Tracer) and np.issubdtype(np.asarray(value).dtype, np.number):
+        value = np.asarray(value).item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{where}: {name} must be a real number {rng}"
+                        f"{' or None' if allow_none else ''}, got {value!r} "
+                        f"({type(value).__name__})")
+    v = float(value)
+    bad = math.isnan(v)
+    if low is not None:
+        bad = bad or (v <= low if low_open else v < low)
+    if high is not None:
+        bad = bad or (v >= high if high_open else v > high)
+    if bad:
+        raise ValueError(f"{where}: {name} must be a real number {rng}, got {value!r}")
+    return v
+
+
+def _range_text(low, high, low_open, high_open) -> str:
+    if low is None and high is None:
+        return "(finite or infinite, not NaN)"
+    if high is None:
+        return f"{'>' if low_open else '>='} {low}"
+    if low is None:
+        return f"{'<' if high_open else '<='} {high}"
+    return f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+
+
+def check_bool(name: str, value: Any, where: str) -> bool:
+    """Return ``value`` if it is a bool (Python or NumPy); raise ``TypeError`` otherwise."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{where}: {name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def check_choice(name: str, value: Any, choices, where: str):
+    """Return ``value`` if it is one of ``choices``; raise ``ValueError`` naming them."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{where}: {name} must be one of "
+                         + ", ".join(repr(c) for c in choices) + f", got {value!r}")
+    return value
 
 
 class Environment(Generic[State, Params, Outcome]):
