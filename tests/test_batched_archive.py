@@ -1,18 +1,16 @@
 """Archives with a leading run axis (what april_jax.run returns), against a plain loop over runs."""
 
-import numpy as np
-import pytest
-
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
+from tiny_env import Reach
 
 import april_jax
-from april_jax.ranking import archive as A
-from april_jax.core.behaviour import init_clusters
+from april_jax.core.clusters import init_clusters
 from april_jax.core.es import ESConfig
 from april_jax.methods.loop import APRILConfig
-
-from tiny_env import Reach
+from april_jax.ranking import archive as A
 
 ENV = Reach()
 RUNS = 3

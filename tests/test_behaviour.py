@@ -1,4 +1,5 @@
-"""Tests of april_jax.core.behaviour: ε-means leader pass, private clusters, commit.
+"""Tests of april_jax.core.clusters and april_jax.core.behaviour: ε-means leader
+pass, private clusters, behaviour vectors, commit.
 
 The reference is a plain-Python leader loop written here (NumPy float32, the
 same distance formula evaluated operation by operation); both JAX methods
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 from april_jax.core import behaviour as bh
+from april_jax.core import clusters as cl
 from april_jax.core.behaviour import Behaviour, Clusters, behaviour, behaviour_batch, commit
 
 EPS = np.float32(0.5)
@@ -184,11 +186,11 @@ def test_sq_dist_is_plain_float32_in_every_layout():
     x = rng.uniform(-1, 1, (4000, 3)).astype(np.float32)
     c = rng.uniform(-1, 1, (16, 3)).astype(np.float32)
     expected = np.stack([np_sq_dist(xi, c) for xi in x])                       # (T, K)
-    batched = jax.jit(lambda x, c: bh._sq_dist(x[:, None, :], c[None, :, :]))(x, c)
-    per_row = jax.jit(jax.vmap(lambda xi: bh._sq_dist(xi[None, :], c)))(x)
+    batched = jax.jit(lambda x, c: cl._sq_dist(x[:, None, :], c[None, :, :]))(x, c)
+    per_row = jax.jit(jax.vmap(lambda xi: cl._sq_dist(xi[None, :], c)))(x)
 
     def per_step(x):
-        return jax.lax.scan(lambda carry, xi: (carry, bh._sq_dist(xi[None, :], c)), 0, x)[1]
+        return jax.lax.scan(lambda carry, xi: (carry, cl._sq_dist(xi[None, :], c)), 0, x)[1]
 
     scanned = jax.jit(per_step)(x)
     for got in (batched, per_row, scanned):
@@ -584,7 +586,7 @@ def test_no_retrace_when_only_values_change():
         clusters = out.clusters
     assert int(clusters.count) > 0
     # The module's own compiled functions are reused too when called eagerly.
-    cache = getattr(bh._behaviour_jit, "_cache_size", None)
+    cache = getattr(bh.behaviour_unchecked, "_cache_size", None)
     if cache is not None:
         behaviour(clusters, sm[0, 0], valid[0, 0], 0.5)
         before = cache()

@@ -1,4 +1,5 @@
-"""Tests of the CMA-ES baseline and the one-bit ablation (april_jax/methods/cmaes.py).
+"""Tests of the CMA-ES baseline and the one-bit ablation (april_jax/methods/cmaes.py,
+onebit.py, and their shared baseline.py).
 
 The reference is pycma (``cma``, numpy only): the default constants, one
 ``tell`` from the same candidates, and the median generations-to-target on
@@ -19,9 +20,9 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax.methods import cmaes
 from april_jax.core.evaluate import evaluate
 from april_jax.core.policy import MLPPolicy
+from april_jax.methods import baseline, cmaes, onebit
 
 
 def _cma():
@@ -310,7 +311,7 @@ def _drive(method, params, key, runs, steps):
     state = method.init(key, params, runs)
     states, perfs = [state], []
     for _ in range(steps):
-        state, perf = cmaes._step_jit(method, state, params)
+        state, perf = baseline.step_jit(method, state, params)
         states.append(state)
         perfs.append(perf)
     return states, perfs
@@ -387,7 +388,7 @@ def test_run_cmaes_truncates_and_matches_steps(mountain_car, cma_study):
 
 def test_one_bit_method(mountain_car):
     env, params = mountain_car
-    method = cmaes.OneBitMethod.for_env(env)
+    method = onebit.OneBitMethod.for_env(env)
     assert method.points_per_step == 1
     states, perfs = _drive(method, params, jax.random.key(5), 3, 12)
     for p in perfs:
@@ -406,7 +407,7 @@ def test_one_bit_method(mountain_car):
     true = evaluate(env, method.policy, final.theta, final.eval_key[0], params, 1)
     np.testing.assert_array_equal(true.value, final.perf.value)
     # Deterministic and independent of the batch size.
-    out = cmaes.run_one_bit(env, params, jax.random.key(5), 1, 12)
+    out = onebit.run_one_bit(env, params, jax.random.key(5), 1, 12)
     np.testing.assert_array_equal(out.value[0], curve[0])
 
 
@@ -427,12 +428,14 @@ def no_compile(monkeypatch):
     """Fail the test if anything gets traced or compiled."""
     def boom(*args, **kwargs):
         raise AssertionError("compiled before validating")
-    monkeypatch.setattr(cmaes, "_step_jit", boom)
-    monkeypatch.setattr(cmaes, "rollout_jit", boom)
-    monkeypatch.setattr(cmaes, "evaluate", boom)
+    monkeypatch.setattr(baseline, "step_jit", boom)
+    monkeypatch.setattr(baseline, "evaluate", boom)
+    for module in (cmaes, onebit):
+        monkeypatch.setattr(module, "rollout_jit", boom)
+        monkeypatch.setattr(module, "evaluate", boom)
 
 
-@pytest.mark.parametrize("run", [cmaes.run_cmaes, cmaes.run_one_bit])
+@pytest.mark.parametrize("run", [cmaes.run_cmaes, onebit.run_one_bit])
 @pytest.mark.parametrize("kwargs, name", [
     ({"runs": 0}, "runs"), ({"runs": 1.5}, "runs"), ({"trajectories": 0}, "trajectories"),
     ({"sigma0": 0.0}, "sigma0"), ({"sigma0": -1.0}, "sigma0"), ({"eval_rollouts": 0}, "eval_rollouts")])
@@ -456,4 +459,4 @@ def test_bad_popsize_and_method_init_raise_before_compile(no_compile, mountain_c
     with pytest.raises(ValueError, match="num_dims"):
         cmaes.CMAESMethod(env, MLPPolicy(2, 9), cmaes.CMAESConfig(10))
     with pytest.raises(ValueError, match="damping"):
-        cmaes.OneBitMethod.for_env(env, damping=0.0)
+        onebit.OneBitMethod.for_env(env, damping=0.0)

@@ -1,26 +1,10 @@
-"""Sensorimotor ε-means clusters and behaviour vectors (SPEC §2).
+"""Behaviour vectors: a trajectory as the fractions of its steps in each cluster.
 
 A trajectory is summarised by the fraction of its time steps spent in each
-sensorimotor cluster. The clusters come from the *leader algorithm*
-(ε-means): the steps of a trajectory are visited in time order, and step t,
-with sensorimotor vector x_t, is compared with every representative (centre)
-that exists when it is seen,
-
-    j*  = argmin_j ‖x_t − c_j‖          (ties: the lowest index)
-    x_t joins c_{j*}                      if ‖x_t − c_{j*}‖ < ε,
-    x_t becomes a new centre (joins it)   otherwise.
-
-Centres never move. Distances are Euclidean, compared as squared distances
-(‖x − c‖² < ε², in float32, the same formula in every code path, so the
-fast and the sequential passes agree bit for bit).
-
-Shared and private centres. The archive owns a fixed-capacity buffer of shared
-centres, :class:`Clusters`. A *candidate* trajectory met during self-training
-is assigned against those centres, and the centres it creates go into its own
-private buffer (capacity ``private_capacity``, static): they extend the
-behaviour space with new dimensions that archived vectors are 0 on, which is
-what lets ``w+`` reward novelty. Only the *demonstrated* trajectory's private
-centres become shared, through :func:`commit`.
+sensorimotor cluster (``docs/design.md`` §2). The clusters and the leader pass
+that assigns steps to them (ε-means, with shared and private centres) live in
+:mod:`april_jax.core.clusters`; this module turns a pass into a vector and
+shares a demonstrated trajectory's new centres (:func:`commit`).
 
 Layout of a behaviour vector ``u`` (:class:`Behaviour`), length
 ``K_max + private_capacity``::
@@ -34,48 +18,46 @@ so ``Σ_j u_j = 1`` whenever the trajectory has a valid step (all zeros if it
 has none). Archived vectors have length K_max; pad them with P zeros to
 compare them with a candidate's.
 
-Speed (SPEC §2). A straight ``lax.scan`` over the T steps (:func:`behaviour`
-with ``method="scan"``, the reference) is T tiny sequential steps. The default
-``method="fast"`` gives the identical result with three parallel passes:
+Overflow (fixed shapes, never silent). A valid step that would create a centre
+when the private buffer is full joins its nearest existing centre and is
+counted in ``Behaviour.n_overflow``. When a committed trajectory's private
+centres do not all fit in the archive buffer, the ones that fit are stored,
+the rest are dropped and counted in ``Clusters.n_dropped``; nothing is ever
+written past capacity or wrapped around. The loop turns ``Clusters.overflow``
+into an error.
 
-1. every step's nearest archive centre, for all T steps at once (a running
-   minimum over the centres in use: the T × count distances, no sequential
-   dependence). A step within ε of an archive centre can never create a
-   centre; only the *far* steps (distance ≥ ε to every archive centre) can;
-2. a loop over *creations*, not over time: the next private centre is the
-   earliest far step not within ε of any private centre created so far (all
-   of which were created before it, so all of them existed when it was
-   seen). Each iteration is one vectorised O(T·S) pass; the loop runs
-   n_private + 1 times, typically a handful, instead of T;
-3. every step's nearest private centre among those created at a step
-   s_i ≤ t — a step near an archive centre may still be nearer to a private
-   centre created *earlier*, but never joins one created later. The final
-   assignment is the argmin over the archive centres and those private
-   centres (ties: lowest index, archive before private).
+The cluster buffer's names (:class:`~april_jax.core.clusters.Clusters`,
+:func:`~april_jax.core.clusters.init_clusters`, the defaults) are re-exported
+here, so ``from april_jax.core import behaviour`` reaches all of them.
 
-``benchmarks/throughput_behaviour.py`` measures the two on the paper's shapes.
-
-Overflow (fixed shapes, never silent). When a valid step is at distance ≥ ε
-from every existing centre but the private buffer is full, it creates no
-centre: it joins its nearest existing centre (even though that is ≥ ε away)
-and is counted in ``Behaviour.n_overflow``. When a committed trajectory's
-private centres do not all fit in the archive buffer, the ones that fit are
-stored, the rest are dropped and counted in ``Clusters.n_dropped``; nothing
-is ever written past capacity or wrapped around. The loop turns
-``Clusters.overflow`` into an error.
+References:
+  Akrour, Schoenauer & Sebag (2012), the behavioural representation;
+  ``docs/design.md`` §2.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import lax
 
-from april_jax._checks import check_int, pytree_dataclass
+from april_jax._checks import check_choice, check_int, check_real, pytree_dataclass
+from april_jax.core.clusters import (
+    DEFAULT_CAPACITY,
+    DEFAULT_EPS,
+    DEFAULT_PRIVATE_CAPACITY,
+    METHODS,
+    UNASSIGNED,
+    Clusters,
+    check_clusters,
+    default_private_capacity,
+    init_clusters,
+    leader_pass,
+)
 
 __all__ = [
     "DEFAULT_CAPACITY",
@@ -88,68 +70,13 @@ __all__ = [
     "Committed",
     "behaviour",
     "behaviour_batch",
+    "behaviour_batch_unchecked",
+    "behaviour_unchecked",
     "commit",
+    "commit_unchecked",
     "default_private_capacity",
     "init_clusters",
 ]
-
-DEFAULT_EPS: float = 0.5
-"""ε of the leader algorithm [default, SPEC §2]."""
-
-DEFAULT_CAPACITY: int = 128
-"""K_max, the archive's shared cluster capacity [default, SPEC §2]."""
-
-DEFAULT_PRIVATE_CAPACITY: int = 64
-"""Private slots per candidate trajectory (the horizon, if shorter)."""
-
-METHODS: tuple[str, ...] = ("fast", "scan")
-"""The two implementations of the leader pass; they give identical results."""
-
-UNASSIGNED: int = -1
-"""Assignment index of an invalid step (and of a committed step whose centre was dropped)."""
-
-
-@pytree_dataclass
-class Clusters:
-    """The archive's shared ε-means centres: a fixed-capacity buffer.
-
-    Attributes:
-      centres: (K_max, S) float32. Rows ``0 … count−1`` are the centres in
-        order of creation; the rest are zero and unused. K_max (the capacity)
-        and S (the sensorimotor dimension) are static, read from the shape.
-      count: () int32, number of centres in use, ``0 ≤ count ≤ K_max``.
-      n_dropped: () int32, would-be shared centres lost to capacity since
-        :func:`init_clusters`: private centres of committed trajectories that
-        did not fit in the buffer, plus committed steps that overflowed their
-        trajectory's private buffer (each would have founded a centre had there
-        been room, so this bounds the loss from above). 0 in a healthy run.
-    """
-
-    centres: jax.Array
-    count: jax.Array
-    n_dropped: jax.Array
-
-    @property
-    def capacity(self) -> int:
-        """K_max, the static number of slots."""
-        return self.centres.shape[-2]
-
-    @property
-    def dim(self) -> int:
-        """S, the sensorimotor dimension."""
-        return self.centres.shape[-1]
-
-    @property
-    def mask(self) -> jax.Array:
-        """(…, K_max) bool, slot j holds a centre (``j < count``)."""
-        count = jnp.asarray(self.count)
-        slots = jnp.arange(self.capacity).reshape((1,) * count.ndim + (self.capacity,))
-        return slots < count[..., None]
-
-    @property
-    def overflow(self) -> jax.Array:
-        """() bool, some centre was ever lost to capacity (``n_dropped > 0``)."""
-        return self.n_dropped > 0
 
 
 @pytree_dataclass
@@ -225,25 +152,13 @@ class Committed:
 
 
 def _check_eps(eps: Any, where: str) -> None:
-    """ε must be a scalar; when it is concrete, finite and > 0."""
+    """ε must be a scalar; when it is concrete, a finite real number > 0."""
     if jnp.ndim(eps) != 0:
         raise ValueError(f"{where}: eps must be a scalar, got shape {jnp.shape(eps)}")
     if isinstance(eps, jax.core.Tracer):
         return
-    value = float(np.asarray(eps))
-    if not (np.isfinite(value) and value > 0.0):
-        raise ValueError(f"{where}: eps must be a finite number > 0, got {value}")
-
-
-def _check_clusters(clusters: Any, where: str) -> None:
-    if not isinstance(clusters, Clusters):
-        raise TypeError(f"{where}: clusters must be a Clusters, got {type(clusters).__name__}")
-    if jnp.ndim(clusters.centres) != 2 or jnp.ndim(clusters.count) != 0:
-        raise ValueError(
-            f"{where}: clusters must be unbatched (centres (K_max, S), count ()), got "
-            f"centres {jnp.shape(clusters.centres)} and count {jnp.shape(clusters.count)};"
-            " vmap over batched archives"
-        )
+    check_real("eps", float(np.asarray(eps)), where, low=0.0, low_open=True,
+               high=math.inf, high_open=True)
 
 
 def _check_trajectory(clusters: Clusters, sm: Any, valid: Any, batched: bool,
@@ -269,17 +184,6 @@ def _check_trajectory(clusters: Clusters, sm: Any, valid: Any, batched: bool,
         raise ValueError(f"{where}: sm must be floating point, got dtype {jnp.result_type(sm)}")
 
 
-def _check_method(method: Any, where: str) -> None:
-    if method not in METHODS:
-        raise ValueError(f"{where}: method must be one of {METHODS}, got {method!r}")
-
-
-def default_private_capacity(horizon: int) -> int:
-    """Private slots for a horizon T: ``min(64, T)`` (SPEC §2)."""
-    horizon = check_int("horizon", horizon, 1, "default_private_capacity")
-    return min(DEFAULT_PRIVATE_CAPACITY, horizon)
-
-
 def _resolve_private_capacity(private_capacity: Any, horizon: int, where: str) -> int:
     if private_capacity is None:
         return min(DEFAULT_PRIVATE_CAPACITY, horizon)
@@ -287,55 +191,8 @@ def _resolve_private_capacity(private_capacity: Any, horizon: int, where: str) -
 
 
 # --------------------------------------------------------------------------
-# Construction
+# The vector from a leader pass
 # --------------------------------------------------------------------------
-
-
-def init_clusters(capacity: int, dim: int) -> Clusters:
-    """An empty cluster buffer.
-
-    Args:
-      capacity: K_max ≥ 1, the number of shared centres it can hold (static).
-      dim: S ≥ 1, the sensorimotor dimension.
-
-    Returns:
-      ``Clusters`` with zero centres (K_max, S), ``count = 0``, ``n_dropped = 0``.
-    """
-    capacity = check_int("capacity", capacity, 1, "init_clusters")
-    dim = check_int("dim", dim, 1, "init_clusters")
-    return Clusters(
-        centres=jnp.zeros((capacity, dim), jnp.float32),
-        count=jnp.zeros((), jnp.int32),
-        n_dropped=jnp.zeros((), jnp.int32),
-    )
-
-
-# --------------------------------------------------------------------------
-# The leader pass: shared pieces
-# --------------------------------------------------------------------------
-
-
-def _sq_dist(x: jax.Array, c: jax.Array) -> jax.Array:
-    """‖x − c‖² over the last axis (broadcasting), in plain IEEE float32.
-
-    ``((x₀−c₀)² + (x₁−c₁)²) + (x₂−c₂)² …``, each operation rounded once, as
-    NumPy computes it. Two details keep every code path bit-identical:
-
-    * the sum is written out coordinate by coordinate, in a fixed order (XLA
-      also vectorises this far better than a reduction over a minor axis of
-      size S = 3);
-    * each square goes through ``max(·, 0)``, a no-op on its value that stops
-      XLA's CPU backend from contracting ``a·a + b`` into a fused
-      multiply-add, which rounds differently and is applied differently in
-      differently fused code (the scan and the fast path would then disagree
-      on steps within an ulp of ε, or of a tie).
-    """
-    total = None
-    for i in range(x.shape[-1]):
-        diff = x[..., i] - c[..., i]
-        square = jnp.maximum(diff * diff, 0.0)
-        total = square if total is None else total + square
-    return total
 
 
 def _fractions(assignment: jax.Array, valid: jax.Array, n_slots: int) -> tuple[jax.Array, jax.Array]:
@@ -352,158 +209,11 @@ def _fractions(assignment: jax.Array, valid: jax.Array, n_slots: int) -> tuple[j
     return counts.astype(jnp.float32) * inverse, n_valid
 
 
-_CHUNK = 16
-"""Centres per iteration of the fast path's nearest-centre loop (unrolled)."""
-
-
-def _nearest(sm: jax.Array, centres: jax.Array, n_used: jax.Array,
-             born: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
-    """Nearest centre of every step among ``j < n_used`` (and ``born_j ≤ t``).
-
-    Computes, for all t at once, ``m_t = min_j ‖x_t − c_j‖²`` and the lowest
-    ``j`` attaining it, over the centres in use. The centres are visited in
-    index order as a running minimum — a later centre wins only if strictly
-    nearer, so ties go to the lowest index, exactly as ``argmin`` — with
-    ``_CHUNK`` centres unrolled per loop iteration (one elementwise fusion over
-    T, no reduction) and the loop stopping after the last chunk in use: an
-    archive holding 25 of its 128 slots costs 2 chunks, not 8.
-
-    Args:
-      sm: (T, S) steps.
-      centres: (K, S) candidate centres.
-      n_used: () int32, centres ``0 … n_used − 1`` are in use.
-      born: optional (K,) int32; centre j counts for step t only if ``born_j ≤ t``.
-
-    Returns:
-      ``(m, j)``, (T,) float32 (``+inf`` where no centre counts) and (T,) int32.
-    """
-    k_max = centres.shape[0]
-    t_len = sm.shape[0]
-    chunk = min(_CHUNK, k_max)
-    n_chunks = -(-k_max // chunk)
-    pad = n_chunks * chunk - k_max
-    if pad:
-        centres = jnp.pad(centres, ((0, pad), (0, 0)))
-        if born is not None:
-            born = jnp.pad(born, (0, pad), constant_values=t_len)
-    ts = jnp.arange(t_len, dtype=jnp.int32)
-
-    def more(carry):
-        i, _, _ = carry
-        return (i < n_chunks) & (i * chunk < n_used)
-
-    def visit_chunk(carry):
-        i, best, best_j = carry
-        lo = i * chunk
-        block = lax.dynamic_slice_in_dim(centres, lo, chunk, axis=0)      # (chunk, S)
-        if born is not None:
-            block_born = lax.dynamic_slice_in_dim(born, lo, chunk)
-        for offset in range(chunk):
-            j = lo + offset
-            counts = j < n_used
-            if born is not None:
-                counts = counts & (block_born[offset] <= ts)
-            d = jnp.where(counts, _sq_dist(sm, block[offset][None, :]), jnp.inf)
-            nearer = d < best
-            best = jnp.where(nearer, d, best)
-            best_j = jnp.where(nearer, j, best_j)
-        return i + 1, best, best_j
-
-    init = (
-        jnp.zeros((), jnp.int32),
-        jnp.full((t_len,), jnp.inf, sm.dtype),
-        jnp.zeros((t_len,), jnp.int32),
-    )
-    _, best, best_j = lax.while_loop(more, visit_chunk, init)
-    return best, best_j
-
-
-def _leader_scan(centres, count, sm, valid, eps, private_capacity):
-    """Reference: the leader rule applied step by step (``lax.scan`` over T)."""
-    k_max = centres.shape[0]
-    t_len, s_dim = sm.shape
-    eps2 = eps * eps
-    in_use = jnp.arange(k_max) < count
-    slots = jnp.arange(private_capacity)
-
-    def step(carry, inputs):
-        priv, born, n_priv, n_over = carry
-        t, x, v = inputs
-        d_arch = jnp.where(in_use, _sq_dist(x[None, :], centres), jnp.inf)
-        d_priv = jnp.where(slots < n_priv, _sq_dist(x[None, :], priv), jnp.inf)
-        d = jnp.concatenate([d_arch, d_priv])
-        nearest = jnp.argmin(d).astype(jnp.int32)
-        far = v & (d[nearest] >= eps2)
-        create = far & (n_priv < private_capacity)
-        over = far & (n_priv >= private_capacity)
-        slot = jnp.minimum(n_priv, private_capacity - 1)
-        priv = priv.at[slot].set(jnp.where(create, x, priv[slot]))
-        born = born.at[slot].set(jnp.where(create, t, born[slot]))
-        a = jnp.where(create, k_max + n_priv, jnp.where(v, nearest, UNASSIGNED))
-        carry = (priv, born, n_priv + create.astype(jnp.int32), n_over + over.astype(jnp.int32))
-        return carry, a
-
-    init = (
-        jnp.zeros((private_capacity, s_dim), sm.dtype),
-        jnp.full((private_capacity,), -1, jnp.int32),
-        jnp.zeros((), jnp.int32),
-        jnp.zeros((), jnp.int32),
-    )
-    ts = jnp.arange(t_len, dtype=jnp.int32)
-    (priv, born, n_priv, n_over), assignment = lax.scan(step, init, (ts, sm, valid))
-    return priv, born, n_priv, n_over, assignment.astype(jnp.int32)
-
-
-def _leader_fast(centres, count, sm, valid, eps, private_capacity):
-    """The same result from parallel passes (module docstring, steps 1–3)."""
-    k_max = centres.shape[0]
-    s_dim = sm.shape[1]
-    eps2 = eps * eps
-
-    # 1. Archive centres exist for every step: one distance matrix.
-    arch_min, arch_arg = _nearest(sm, centres, count)            # (T,), (T,)
-    uncovered = valid & (arch_min >= eps2)                       # far from the archive
-
-    # 2. Creations in order: the earliest uncovered step founds the next centre
-    #    and covers every step within ε of it (all later, since it is the earliest).
-    def has_next(carry):
-        uncovered, _, _, n_priv = carry
-        return jnp.any(uncovered) & (n_priv < private_capacity)
-
-    def create_next(carry):
-        uncovered, priv, born, n_priv = carry
-        s = jnp.argmax(uncovered).astype(jnp.int32)
-        x = sm[s]
-        priv = priv.at[n_priv].set(x)
-        born = born.at[n_priv].set(s)
-        uncovered = uncovered & (_sq_dist(sm, x[None, :]) >= eps2)
-        uncovered = uncovered.at[s].set(False)                   # terminates even if ε ≤ 0
-        return uncovered, priv, born, n_priv + 1
-
-    init = (
-        uncovered,
-        jnp.zeros((private_capacity, s_dim), sm.dtype),
-        jnp.full((private_capacity,), -1, jnp.int32),
-        jnp.zeros((), jnp.int32),
-    )
-    uncovered, priv, born, n_priv = lax.while_loop(has_next, create_next, init)
-    # Still uncovered: far from every centre, after the buffer filled up.
-    n_over = jnp.sum(uncovered, dtype=jnp.int32)
-
-    # 3. Private centre i competes for step t only if created at s_i <= t.
-    priv_min, priv_arg = _nearest(sm, priv, n_priv, born)
-    # argmin over [archive, private]: ties go to the archive (lower index).
-    assignment = jnp.where(priv_min < arch_min, k_max + priv_arg, arch_arg)
-    assignment = jnp.where(valid, assignment, UNASSIGNED).astype(jnp.int32)
-    return priv, born, n_priv, n_over, assignment
-
-
 def _behaviour_impl(centres, count, sm, valid, eps, private_capacity, method):
     sm = sm.astype(centres.dtype)
     eps = jnp.asarray(eps, centres.dtype)
-    leader = _leader_fast if method == "fast" else _leader_scan
-    priv, born, n_priv, n_over, assignment = leader(
-        centres, count, sm, valid, eps, private_capacity
+    priv, born, n_priv, n_over, assignment = leader_pass(
+        centres, count, sm, valid, eps, private_capacity, method
     )
     u, n_valid = _fractions(assignment, valid, centres.shape[0] + private_capacity)
     return Behaviour(
@@ -518,12 +228,40 @@ def _behaviour_impl(centres, count, sm, valid, eps, private_capacity, method):
 
 
 @functools.partial(jax.jit, static_argnames=("private_capacity", "method"))
-def _behaviour_jit(centres, count, sm, valid, eps, private_capacity, method):
+def behaviour_unchecked(centres: jax.Array, count: jax.Array, sm: jax.Array, valid: jax.Array,
+                        eps: jax.Array, private_capacity: int, method: str) -> Behaviour:
+    """:func:`behaviour` on the raw arrays, jitted, without validation.
+
+    For code that has validated its inputs once and calls this inside a traced
+    loop (the APRIL loop, IRL).
+
+    Args:
+      centres, count: the archive's ``Clusters.centres`` (K_max, S) and ``count``.
+      sm: (T, S) float steps; valid: (T,) bool.
+      eps: () float32 ε.
+      private_capacity: P (static); method: one of :data:`METHODS` (static).
+
+    Returns:
+      :class:`Behaviour`, as :func:`behaviour`.
+    """
     return _behaviour_impl(centres, count, sm, valid, eps, private_capacity, method)
 
 
 @functools.partial(jax.jit, static_argnames=("private_capacity", "method"))
-def _behaviour_batch_jit(centres, count, sm, valid, eps, private_capacity, method):
+def behaviour_batch_unchecked(centres: jax.Array, count: jax.Array, sm: jax.Array,
+                              valid: jax.Array, eps: jax.Array, private_capacity: int,
+                              method: str) -> Behaviour:
+    """:func:`behaviour_batch` on the raw arrays, jitted, without validation.
+
+    Args:
+      centres, count: the archive's ``Clusters.centres`` (K_max, S) and ``count``.
+      sm: (..., T, S) float steps; valid: (..., T) bool.
+      eps: () float32 ε.
+      private_capacity: P (static); method: one of :data:`METHODS` (static).
+
+    Returns:
+      :class:`Behaviour` whose fields carry the leading axes of ``sm``.
+    """
     lead = sm.shape[:-2]
     t_len, s_dim = sm.shape[-2:]
     one = functools.partial(
@@ -571,16 +309,17 @@ def behaviour(
       :class:`Behaviour`, with ``u`` of length ``K_max + P``.
 
     Raises:
+      TypeError: ``clusters`` is not a :class:`Clusters`.
       ValueError: on a shape mismatch, a non-boolean mask, ε ≤ 0, P < 1 or an
         unknown method.
     """
     where = "behaviour"
-    _check_clusters(clusters, where)
+    check_clusters(clusters, where)
     _check_trajectory(clusters, sm, valid, batched=False, where=where)
     _check_eps(eps, where)
-    _check_method(method, where)
+    check_choice("method", method, METHODS, where)
     private_capacity = _resolve_private_capacity(private_capacity, jnp.shape(sm)[-2], where)
-    return _behaviour_jit(
+    return behaviour_unchecked(
         clusters.centres, clusters.count, sm, valid, jnp.asarray(eps, jnp.float32),
         private_capacity=private_capacity, method=method,
     )
@@ -610,20 +349,28 @@ def behaviour_batch(
     Returns:
       :class:`Behaviour` whose fields carry the leading axes of ``sm``, e.g.
       ``u`` of shape (P, K, K_max + P_priv).
+
+    Raises:
+      TypeError, ValueError: as :func:`behaviour`.
     """
     where = "behaviour_batch"
-    _check_clusters(clusters, where)
+    check_clusters(clusters, where)
     _check_trajectory(clusters, sm, valid, batched=True, where=where)
     _check_eps(eps, where)
-    _check_method(method, where)
+    check_choice("method", method, METHODS, where)
     private_capacity = _resolve_private_capacity(private_capacity, jnp.shape(sm)[-2], where)
-    return _behaviour_batch_jit(
+    return behaviour_batch_unchecked(
         clusters.centres, clusters.count, sm, valid, jnp.asarray(eps, jnp.float32),
         private_capacity=private_capacity, method=method,
     )
 
 
-def _commit_impl(clusters: Clusters, beh: Behaviour) -> Committed:
+def commit_unchecked(clusters: Clusters, beh: Behaviour) -> Committed:
+    """:func:`commit` without validation and without its own ``jit``.
+
+    For traced code (a ``lax.scan`` over demonstrations) whose inputs are known
+    to be one trajectory's :class:`Behaviour` against these very ``clusters``.
+    """
     k_max = clusters.capacity
     p_cap = beh.private_capacity
     count = clusters.count
@@ -653,11 +400,11 @@ def _commit_impl(clusters: Clusters, beh: Behaviour) -> Committed:
     return Committed(clusters=new, u=u, assignment=assignment)
 
 
-_commit_jit = jax.jit(_commit_impl)
+_commit_jit = jax.jit(commit_unchecked)
 
 
 def commit(clusters: Clusters, behaviour: Behaviour) -> Committed:
-    """Share a demonstrated trajectory's private centres (SPEC §2, §1 step 2).
+    """Share a demonstrated trajectory's private centres (``docs/design.md`` §2, §1 step 2).
 
     ``behaviour`` must have been computed by :func:`behaviour` against these
     very ``clusters``. Its private centre i moves to the shared slot
@@ -690,9 +437,13 @@ def commit(clusters: Clusters, behaviour: Behaviour) -> Committed:
     Returns:
       :class:`Committed` with the new clusters, ``u'`` (K_max,) and the
       per-step assignment in the new layout.
+
+    Raises:
+      TypeError: ``clusters`` or ``behaviour`` of the wrong type.
+      ValueError: a batched behaviour, or one computed for other clusters.
     """
     where = "commit"
-    _check_clusters(clusters, where)
+    check_clusters(clusters, where)
     if not isinstance(behaviour, Behaviour):
         raise TypeError(f"{where}: behaviour must be a Behaviour, got {type(behaviour).__name__}")
     if jnp.ndim(behaviour.u) != 1 or jnp.ndim(behaviour.private_centres) != 2:

@@ -1,4 +1,4 @@
-"""The CMA-ES baseline and the one-bit (1+1)-ES ablation (SPEC §6).
+"""The CMA-ES baseline (``docs/design.md`` §6).
 
 **CMA-ES** (Hansen, *The CMA Evolution Strategy: A Tutorial*, 2016,
 arXiv:1604.00772; equation numbers below are the tutorial's). A generation
@@ -44,54 +44,44 @@ true performance of its policy is recorded (:func:`april_jax.core.evaluate.evalu
 with one fixed evaluation key per run, so the curve moves only when the best
 changes).
 
-**The one-bit ablation** (:class:`OneBitMethod`): a (1+1)-ES whose every step
-rolls out one offspring once and asks the expert exactly one question, "is the
-child better than its parent?" (``env.prefers(child, parent)``). A winning child
-replaces the parent (and so is the best so far). Step size: the generalised
-one-fifth success rule (Auger & Hansen 2013), ``σ ← σ exp(0.8/d)`` on a success,
-``σ ← σ exp(−0.2/d)`` otherwise (stationary at a 1/5 success rate),
-``d = √(n + 1)``. Its first step rolls out x0 itself, which becomes the parent
-without a question, so the x-axis counts trajectories exactly as for CMA-ES
-and ``t`` trajectories cost ``t − 1`` bits.
-
-Both methods follow the uniform episode interface the CLI drives and
-checkpoints: ``init(key, params, runs) -> state`` (every leaf has a leading
-run axis R; every key lives inside it) and ``step(state, params) -> (state,
-Performance)`` (jittable; Performance fields of shape (R, points_per_step)).
-Run r's key is ``fold_in(key, r)`` (with JAX's default partitionable
-threefry that is ``split(key, R)[r]``), so a run's results do not depend on
-how many runs share the batch.
+It follows the episode interface of :mod:`april_jax.methods.baseline`; the
+one-bit (1+1)-ES ablation is :mod:`april_jax.methods.onebit`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
-import numbers
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax._checks import check_positive_int
+from april_jax._checks import check_int, check_positive_int
 from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout_jit
+from april_jax.methods.baseline import (
+    check_baseline,
+    check_init,
+    outcome_zeros,
+    perf_zeros,
+    run_episodes,
+    run_keys,
+    tree_take,
+    tree_where,
+)
 
 __all__ = [
     "CMAESConfig",
     "CMAESMethod",
     "CMAESRunState",
     "CMAState",
-    "OneBitMethod",
-    "OneBitRunState",
     "ask",
     "init",
     "ranks_from_fitness",
     "run_cmaes",
-    "run_one_bit",
     "tell",
     "win_count_ranks",
 ]
@@ -100,13 +90,6 @@ __all__ = [
 # --------------------------------------------------------------------------
 # CMA-ES: init / ask / tell
 # --------------------------------------------------------------------------
-
-def _check_real(name: str, value: Any, where: str, *, minimum: float = 0.0) -> None:
-    """Raise ValueError unless ``value`` is a finite real number > ``minimum``."""
-    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-            or not math.isfinite(value) or not value > minimum):
-        raise ValueError(f"{where}: {name} must be a finite number > {minimum}, got {value!r}")
-
 
 @dataclasses.dataclass(frozen=True)
 class CMAESConfig:
@@ -127,10 +110,7 @@ class CMAESConfig:
         check_positive_int("num_dims", self.num_dims, "CMAESConfig")
         if self.popsize is None:
             object.__setattr__(self, "popsize", 4 + int(math.floor(3 * math.log(self.num_dims))))
-        if (isinstance(self.popsize, bool) or not isinstance(self.popsize, numbers.Integral)
-                or self.popsize < 2):
-            raise ValueError(f"CMAESConfig: popsize must be None or an integer >= 2, "
-                             f"got {self.popsize!r}")
+        check_int("popsize", self.popsize, 2, "CMAESConfig")
 
     @property
     def mu(self) -> int:
@@ -319,59 +299,8 @@ def win_count_ranks(beats: jax.Array) -> jax.Array:
 
 
 # --------------------------------------------------------------------------
-# The episode interface shared by the baselines
+# The baseline
 # --------------------------------------------------------------------------
-
-def _check_method(where: str, env: Any, policy: Any, sigma0: Any, eval_rollouts: Any) -> None:
-    if not isinstance(policy, MLPPolicy):
-        raise TypeError(f"{where}: policy must be an MLPPolicy, got {type(policy).__name__}")
-    if policy.num_inputs != env.obs_dim or policy.num_outputs != env.action_dim:
-        raise ValueError(
-            f"{where}: policy has {policy.num_inputs} inputs and {policy.num_outputs} outputs; "
-            f"env {getattr(env, 'name', type(env).__name__)!r} needs {env.obs_dim} and "
-            f"{env.action_dim}")
-    _check_real("sigma0", sigma0, where)
-    check_positive_int("eval_rollouts", eval_rollouts, where)
-
-
-def _check_init(where: str, method: Any, key: Any, params: Any, runs: Any) -> None:
-    check_positive_int("runs", runs, where)
-    if not (isinstance(key, jax.Array) and jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
-            and key.shape == ()):
-        raise ValueError(f"{where}: key must be a single typed PRNG key from "
-                         f"jax.random.key(seed), got {getattr(key, 'dtype', type(key))} "
-                         f"with shape {jnp.shape(key)}")
-    method.env.check_params(params)
-
-
-def _outcome_zeros(env: Any, params: Any, runs: int) -> Any:
-    """An all-zero outcome pytree with leaves of shape (runs,): a placeholder."""
-    def one(k):
-        return env.outcome(env.reset(k, params).state, params)
-    shapes = jax.eval_shape(one, jax.random.key(0))
-    return jax.tree.map(lambda s: jnp.zeros((runs, *s.shape), s.dtype), shapes)
-
-
-def _perf_zeros(env: Any, params: Any, policy: MLPPolicy, runs: int) -> Performance:
-    """An all-zero Performance with fields of shape (runs,): a placeholder."""
-    shapes = jax.eval_shape(
-        lambda t, k: evaluate(env, policy, t, k, params, 1),
-        jax.ShapeDtypeStruct((1, policy.num_params), jnp.float32), jax.random.key(0))
-    return jax.tree.map(lambda s: jnp.zeros((runs, *s.shape[1:]), s.dtype), shapes)
-
-
-def _run_keys(key: jax.Array, runs: int) -> jax.Array:
-    """(runs,) run keys; run r's is ``fold_in(key, r)``, whatever ``runs`` is."""
-    return jax.vmap(jax.random.fold_in, in_axes=(None, 0))(key, jnp.arange(runs, dtype=jnp.uint32))
-
-
-def _take(tree: Any, i: jax.Array) -> Any:
-    return jax.tree.map(lambda x: x[i], tree)
-
-
-def _where(cond: jax.Array, a: Any, b: Any) -> Any:
-    return jax.tree.map(lambda x, y: jnp.where(cond, x, y), a, b)
-
 
 class CMAESRunState(NamedTuple):
     """The state of :class:`CMAESMethod` (every leaf has a leading run axis R).
@@ -397,7 +326,7 @@ class CMAESRunState(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class CMAESMethod:
-    """The CMA-ES baseline as an episode-by-episode method (SPEC §6).
+    """The CMA-ES baseline as an episode-by-episode method (``docs/design.md`` §6).
 
     A frozen, hashable description (a valid static jit argument); all
     changing quantities are in the state. Build it with :meth:`for_env`.
@@ -406,7 +335,7 @@ class CMAESMethod:
       env: the environment (follows the ``envs`` contract; static).
       policy: the policy network.
       config: the :class:`CMAESConfig` (``num_dims`` = the policy's parameters).
-      sigma0: initial step size σ0 (> 0; SPEC: 1).
+      sigma0: initial step size σ0 (> 0; 1 in ``docs/design.md`` §6).
       eval_rollouts: evaluation rollouts of the best policy's true
         performance (``default_eval_rollouts(env)``: 100 stochastic, 1 not).
     """
@@ -418,7 +347,7 @@ class CMAESMethod:
     eval_rollouts: int = 1
 
     def __post_init__(self):
-        _check_method("CMAESMethod", self.env, self.policy, self.sigma0, self.eval_rollouts)
+        check_baseline("CMAESMethod", self.env, self.policy, self.sigma0, self.eval_rollouts)
         if not isinstance(self.config, CMAESConfig):
             raise TypeError(f"CMAESMethod: config must be a CMAESConfig, got "
                             f"{type(self.config).__name__}")
@@ -428,8 +357,8 @@ class CMAESMethod:
 
     @classmethod
     def for_env(cls, env: Any, policy: MLPPolicy | None = None, *, popsize: int | None = None,
-                sigma0: float = 1.0, eval_rollouts: int | None = None) -> "CMAESMethod":
-        """The SPEC §6 baseline for ``env``: the paper's network, default λ, σ0 = 1."""
+                sigma0: float = 1.0, eval_rollouts: int | None = None) -> CMAESMethod:
+        """The baseline of ``docs/design.md`` §6 for ``env``: the paper's network, default λ, σ0 = 1."""
         policy = MLPPolicy.for_env(env) if policy is None else policy
         if not isinstance(policy, MLPPolicy):
             raise TypeError(f"CMAESMethod: policy must be an MLPPolicy, got {type(policy).__name__}")
@@ -448,20 +377,20 @@ class CMAESMethod:
         No trajectory is rolled out yet (the first step's first one becomes
         the best).
         """
-        _check_init("CMAESMethod.init", self, key, params, runs)
-        run_keys = _run_keys(key, runs)
+        check_init("CMAESMethod.init", self, key, params, runs)
+        keys = run_keys(key, runs)
 
         def one(k):
             k_mean, k_eval, k_step = jax.random.split(k, 3)
             cma = init(self.policy.init(k_mean), self.sigma0, self.config)
             return cma, k_eval, k_step
 
-        cma, eval_key, step_key = jax.vmap(one)(run_keys)
+        cma, eval_key, step_key = jax.vmap(one)(keys)
         return CMAESRunState(
             cma=cma, key=step_key, eval_key=eval_key,
             best_theta=jnp.zeros((runs, self.policy.num_params), jnp.float32),
-            best_outcome=_outcome_zeros(self.env, params, runs),
-            best_perf=_perf_zeros(self.env, params, self.policy, runs),
+            best_outcome=outcome_zeros(self.env, params, runs),
+            best_perf=perf_zeros(self.env, params, self.policy, runs),
             trajectories=jnp.zeros((runs,), jnp.int32),
         )
 
@@ -500,9 +429,9 @@ class CMAESMethod:
         # Best so far, trajectory by trajectory (index -1: the previous best).
         def track(carry, i):
             best_out, best_i, have = carry
-            cand = _take(outcome, i)
+            cand = tree_take(outcome, i)
             take = ~have | env.prefers(cand, best_out)
-            best_out = _where(take, cand, best_out)
+            best_out = tree_where(take, cand, best_out)
             best_i = jnp.where(take, i, best_i)
             return (best_out, best_i, jnp.ones((), bool)), best_i
 
@@ -521,142 +450,6 @@ class CMAESMethod:
         return ranks, state, curve
 
 
-class OneBitRunState(NamedTuple):
-    """The state of :class:`OneBitMethod` (every leaf has a leading run axis R).
-
-    Attributes:
-      theta: (R, n) the parent (= the best so far, once a trajectory exists;
-        before the first step, x0).
-      sigma: (R,) the step size.
-      outcome: the parent trajectory's outcome, leaves (R,).
-      perf: the parent's true performance, fields (R,).
-      key: (R,) PRNG keys, split at every step.
-      eval_key: (R,) the fixed evaluation key of each run.
-      trajectories: (R,) int32, trajectories demonstrated so far.
-      successes: (R,) int32, questions the child won.
-    """
-
-    theta: jax.Array
-    sigma: jax.Array
-    outcome: Any
-    perf: Performance
-    key: jax.Array
-    eval_key: jax.Array
-    trajectories: jax.Array
-    successes: jax.Array
-
-
-@dataclasses.dataclass(frozen=True)
-class OneBitMethod:
-    """The one-bit (1+1)-ES ablation as an episode-by-episode method (SPEC §6).
-
-    Attributes:
-      env: the environment (static).
-      policy: the policy network.
-      sigma0: initial step size (> 0; SPEC: 1).
-      eval_rollouts: evaluation rollouts of the parent's true performance.
-      damping: d of the one-fifth rule (> 0); ``None``: √(n + 1).
-    """
-
-    env: Any
-    policy: MLPPolicy
-    sigma0: float = 1.0
-    eval_rollouts: int = 1
-    damping: float | None = None
-
-    def __post_init__(self):
-        _check_method("OneBitMethod", self.env, self.policy, self.sigma0, self.eval_rollouts)
-        if self.damping is not None:
-            _check_real("damping", self.damping, "OneBitMethod")
-
-    @classmethod
-    def for_env(cls, env: Any, policy: MLPPolicy | None = None, *, sigma0: float = 1.0,
-                eval_rollouts: int | None = None, damping: float | None = None) -> "OneBitMethod":
-        """The SPEC §6 ablation for ``env``: the paper's network, σ0 = 1."""
-        policy = MLPPolicy.for_env(env) if policy is None else policy
-        if not isinstance(policy, MLPPolicy):
-            raise TypeError(f"OneBitMethod: policy must be an MLPPolicy, got {type(policy).__name__}")
-        eval_rollouts = default_eval_rollouts(env) if eval_rollouts is None else eval_rollouts
-        return cls(env, policy, sigma0, eval_rollouts, damping)
-
-    @property
-    def points_per_step(self) -> int:
-        """One trajectory (and one expert bit, after the first) per step."""
-        return 1
-
-    @property
-    def d(self) -> float:
-        return math.sqrt(self.policy.num_params + 1) if self.damping is None else self.damping
-
-    def init(self, key: jax.Array, params: Any, runs: int) -> OneBitRunState:
-        """R independent runs; run r uses only ``fold_in(key, r)`` (x0 ~ N(0, I))."""
-        _check_init("OneBitMethod.init", self, key, params, runs)
-        run_keys = _run_keys(key, runs)
-
-        def one(k):
-            k_theta, k_eval, k_step = jax.random.split(k, 3)
-            return self.policy.init(k_theta), k_eval, k_step
-
-        theta, eval_key, step_key = jax.vmap(one)(run_keys)
-        zeros = jnp.zeros((runs,), jnp.int32)
-        return OneBitRunState(
-            theta=theta, sigma=jnp.full((runs,), self.sigma0, jnp.float32),
-            outcome=_outcome_zeros(self.env, params, runs),
-            perf=_perf_zeros(self.env, params, self.policy, runs),
-            key=step_key, eval_key=eval_key, trajectories=zeros, successes=zeros)
-
-    def step(self, state: OneBitRunState, params: Any) -> tuple[OneBitRunState, Performance]:
-        """One trajectory of every run; Performance fields of shape (R, 1).
-
-        The first step rolls out x0, which becomes the parent unasked; every
-        later step rolls out a child ``θ + σ z`` and asks one bit.
-        """
-        return jax.vmap(self._step_one, in_axes=(0, None))(state, params)
-
-    def _step_one(self, s: OneBitRunState, params: Any) -> tuple[OneBitRunState, Performance]:
-        env = self.env
-        key, k_z, k_roll = jax.random.split(s.key, 3)
-        first = s.trajectories == 0
-        z = jax.random.normal(k_z, s.theta.shape, jnp.float32)
-        child = jnp.where(first, s.theta, s.theta + s.sigma * z)
-        traj = rollout_jit(env, self.policy, child[None], k_roll, params, 1, False, None)
-        out = jax.tree.map(lambda x: x[0, 0], traj.outcome)
-        win = env.prefers(out, s.outcome)  # the one expert bit
-        take = first | win
-        perf = jax.tree.map(lambda x: x[0],
-                            evaluate(env, self.policy, child[None], s.eval_key, params,
-                                     self.eval_rollouts))
-        factor = jnp.where(win, 0.8 / self.d, -0.2 / self.d)
-        sigma = jnp.where(first, s.sigma, s.sigma * jnp.exp(factor))
-        new_perf = _where(take, perf, s.perf)
-        state = OneBitRunState(
-            theta=jnp.where(take, child, s.theta), sigma=sigma,
-            outcome=_where(take, out, s.outcome), perf=new_perf, key=key,
-            eval_key=s.eval_key, trajectories=s.trajectories + 1,
-            successes=s.successes + (win & ~first).astype(jnp.int32))
-        return state, jax.tree.map(lambda x: x[None], new_perf)
-
-
-# --------------------------------------------------------------------------
-# Whole studies
-# --------------------------------------------------------------------------
-
-@functools.partial(jax.jit, static_argnums=0)
-def _step_jit(method: Any, state: Any, params: Any) -> tuple[Any, Performance]:
-    return method.step(state, params)
-
-
-def _run(method: Any, params: Any, key: jax.Array, runs: int, trajectories: int) -> Performance:
-    """Drive ``method`` for ``trajectories`` x-axis points: fields (R, trajectories)."""
-    state = method.init(key, params, runs)
-    steps = -(-trajectories // method.points_per_step)
-    curves = []
-    for _ in range(steps):
-        state, perf = _step_jit(method, state, params)
-        curves.append(perf)
-    return jax.tree.map(lambda *c: jnp.concatenate(c, axis=1)[:, :trajectories], *curves)
-
-
 def run_cmaes(env: Any, params: Any, key: jax.Array, runs: int, trajectories: int, *,
               policy: MLPPolicy | None = None, popsize: int | None = None,
               sigma0: float = 1.0, eval_rollouts: int | None = None) -> Performance:
@@ -671,24 +464,12 @@ def run_cmaes(env: Any, params: Any, key: jax.Array, runs: int, trajectories: in
 
     Returns:
       :class:`Performance` with fields of shape (R, trajectories).
+
+    Raises:
+      TypeError, ValueError: on bad input, before anything compiles.
     """
     check_positive_int("runs", runs, "run_cmaes")
     check_positive_int("trajectories", trajectories, "run_cmaes")
     method = CMAESMethod.for_env(env, policy, popsize=popsize, sigma0=sigma0,
                                  eval_rollouts=eval_rollouts)
-    return _run(method, params, key, runs, trajectories)
-
-
-def run_one_bit(env: Any, params: Any, key: jax.Array, runs: int, trajectories: int, *,
-                policy: MLPPolicy | None = None, sigma0: float = 1.0,
-                eval_rollouts: int | None = None, damping: float | None = None) -> Performance:
-    """The one-bit (1+1)-ES's curves: the parent's performance after each trajectory.
-
-    Arguments as :func:`run_cmaes`; ``trajectories − 1`` expert bits are spent.
-    Returns :class:`Performance` with fields of shape (R, trajectories).
-    """
-    check_positive_int("runs", runs, "run_one_bit")
-    check_positive_int("trajectories", trajectories, "run_one_bit")
-    method = OneBitMethod.for_env(env, policy, sigma0=sigma0, eval_rollouts=eval_rollouts,
-                                  damping=damping)
-    return _run(method, params, key, runs, trajectories)
+    return run_episodes(method, params, key, runs, trajectories)
