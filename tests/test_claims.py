@@ -1,4 +1,4 @@
-"""The generated result tables (benchmarks/tables.py via benchmarks/claims.py).
+"""The generated result tables (april_jax/studies/tables.py via tools/claims.py).
 
 Each table is built from a small synthetic results.csv and read back; its
 numbers are checked against statistics computed here in plain Python
@@ -17,18 +17,19 @@ import statistics
 
 import pytest
 
-BENCH = os.path.join(os.path.dirname(__file__), "..", "benchmarks")
+from april_jax.studies import tables
+
+TOOLS = os.path.join(os.path.dirname(__file__), "..", "tools")
 
 
 def _module(name):
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", os.path.join(BENCH, f"{name}.py"))
+    spec = importlib.util.spec_from_file_location(f"_tool_{name}", os.path.join(TOOLS, f"{name}.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 claims = _module("claims")
-tables = claims.tables
 
 RUNS, ITERS = 5, 12
 
@@ -235,13 +236,13 @@ def test_a_block_rendered_by_another_script_is_left_alone(tmp_path):
     # ecosystem.py renders its own blocks from a results folder tables cannot read.
     _synthetic(str(tmp_path / "abl"))
     page = tmp_path / "page.md"
-    text = ("<!-- begin: eco | abl --by ecosystem.py -->\n| its own |\n<!-- end: eco -->\n"
+    text = ("<!-- begin: eco | abl --by benchmarks/studies/ecosystem.py -->\n| its own |\n<!-- end: eco -->\n"
             "<!-- begin: cancer | abl --settings 0 --queries 5 -->\n<!-- end: cancer -->\n")
     page.write_text(text, encoding="utf-8")
     r = tables.update(str(page), root=str(tmp_path))
-    assert r.changed == ["cancer"] and r.skipped == [("eco", "rendered by benchmarks/ecosystem.py")]
+    assert r.changed == ["cancer"] and r.skipped == [("eco", "rendered by benchmarks/studies/ecosystem.py")]
     assert page.read_text(encoding="utf-8").startswith(
-        "<!-- begin: eco | abl --by ecosystem.py -->\n| its own |\n<!-- end: eco -->\n")
+        "<!-- begin: eco | abl --by benchmarks/studies/ecosystem.py -->\n| its own |\n<!-- end: eco -->\n")
     page.write_text("<!-- begin: eco | abl --by -->\n<!-- end: eco -->\n", encoding="utf-8")
     with pytest.raises(ValueError, match="--by needs a script name"):
         tables.update(str(page), root=str(tmp_path))

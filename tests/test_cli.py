@@ -2,7 +2,7 @@
 
 import pytest
 
-from april_jax.cli import main as cli
+from april_jax import cli, driver
 
 
 def test_demo_prints_a_summary_and_writes_a_plot(tmp_path, capsys):
@@ -121,7 +121,7 @@ def test_run_capacity_reaches_the_method(tmp_path, capsys, monkeypatch):
         raise Captured
 
     monkeypatch.setattr(studies, "run_method", fake_run_method)
-    monkeypatch.setattr(cli, "_compile_cache", lambda: None)
+    monkeypatch.setattr(driver, "use_compile_cache", lambda path=None: None)
     out = ["--out", str(tmp_path)]
     for argv, want in ((["--env", "mountain_car", "--method", "april"], None),
                        (["--env", "mountain_car", "--method", "april", "--capacity", "64"], 64),

@@ -1,4 +1,4 @@
-"""benchmarks/ecosystem.py's verdicts (issue 19) on synthetic curves.
+"""benchmarks/studies/ecosystem.py's verdicts (issue 19) on synthetic curves.
 
 The curves are made here with known means, so which task APRIL "beats CMA-ES"
 on is known without the study's code; the verdict text is read back.
@@ -14,7 +14,7 @@ import numpy as np
 from april_jax.studies import report
 
 _spec = importlib.util.spec_from_file_location(
-    "_bench_ecosystem", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "ecosystem.py"))
+    "_bench_ecosystem", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "studies", "ecosystem.py"))
 eco = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(eco)
 
@@ -34,7 +34,7 @@ def test_targets_count_each_tasks_own_eps_and_say_the_spec_count():
     curves = []
     for t in tasks:
         curves.append(_curve("CMA-ES", t, 0.0))
-        # APRIL at SPEC's eps wins everywhere but on Acrobot and one other task
+        # APRIL at the default eps wins everywhere but on Acrobot and one other task
         curves.append(_curve("APRIL", t, -1.0 if t in (acro, tasks[-1]) else 1.0))
     curves.append(_curve(eco.eps_label(eco.TASK_EPS[acro]), acro, 2.0))  # its own eps wins
     text = eco.targets_table(curves)
@@ -43,7 +43,7 @@ def test_targets_count_each_tasks_own_eps_and_say_the_spec_count():
     assert "ε = 0.5 everywhere on 3 of 5)." in line
     assert f"| {acro} (ε = 1) | 2.0 / 0.0" in text
 
-    # without the variant the verdict is SPEC's count alone
+    # without the variant the verdict is the default eps's count alone
     plain = [c for c in curves if c.method != eco.eps_label(eco.TASK_EPS[acro])]
     line = next(s for s in eco.targets_table(plain).splitlines() if "four of five" in s)
     assert line.endswith("**not met** (APRIL higher on 3 of 5).")

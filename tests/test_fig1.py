@@ -5,8 +5,8 @@ the archive's solution) drive the same study."""
 from __future__ import annotations
 
 import csv
-import json
 import importlib.util
+import json
 import os
 
 import numpy as np
@@ -15,7 +15,8 @@ import pytest
 
 def _script():
     spec = importlib.util.spec_from_file_location(
-        "fig1_artificial", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "fig1_artificial.py"))
+        "fig1_artificial", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "paper",
+                                        "fig1_artificial.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -105,6 +106,7 @@ def _state(fig1, key, pool, iterations):
     """A fresh run on any pool (init_state's, for a pool of any size)."""
     import jax
     import jax.numpy as jnp
+
     from april_jax.ranking import archive as A
     k0, k_run = jax.random.split(key)
     m, dim = pool.shape
@@ -130,7 +132,8 @@ def _picks(step, state, w_star, pool, iterations):
 @pytest.mark.parametrize("method", ["EUBO", "Thompson"])
 def test_bayes_methods_new_points_deterministic_vmap_equals_loop(method):
     import jax
-    fig1 = _script()
+
+    from april_jax.studies import fig1
     dim, runs, its = 6, 3, 8
     keys = jax.random.split(jax.random.key(5), runs)
     w_star, pools = jax.vmap(lambda k: fig1.make_problem(k, dim, "l1"))(keys)
@@ -148,9 +151,11 @@ def test_bayes_methods_new_points_deterministic_vmap_equals_loop(method):
 
 def test_eubo_pick_is_the_numpy_closed_form_argmax():
     import math
+
     import jax
+
     from april_jax.ranking import bayes
-    fig1 = _script()
+    from april_jax.studies import fig1
     dim, its = 5, 7
     w_star, pool = fig1.make_problem(jax.random.key(11), dim, "l1")
     pool = pool[:40]
@@ -177,15 +182,14 @@ def test_eubo_pick_is_the_numpy_closed_form_argmax():
 
 
 def test_bayes_methods_beat_random():
-    import types
     import jax
-    fig1 = _script()
+
+    from april_jax.studies import fig1
     dim, runs, its = 10, 24, 10
-    args = types.SimpleNamespace(pool="l1", iterations=its, warm="path")
     keys = jax.random.split(jax.random.fold_in(jax.random.key(2), dim), runs)
     final = {}
     for method in ("Random", "EUBO", "Thompson"):
-        v, (lo, hi) = fig1.run_method(method, dim, args, keys, lambda n: None)
+        v, (lo, hi) = fig1.run_method(method, dim, keys, iterations=its, pool="l1", warm="path")
         final[method] = ((v[:, -1] - lo) / (hi - lo)).mean()
     # A 16-run pilot: Random 0.77, EUBO 0.91, Thompson 0.89 after 10 comparisons (s.e. ~0.02).
     assert final["EUBO"] > final["Random"] + 0.05, final

@@ -1,4 +1,4 @@
-"""benchmarks/fig1_botorch.py: its argument checks (no torch needed) and, with
+"""benchmarks/paper/fig1_botorch.py: its argument checks (no torch needed) and, with
 BoTorch installed, one tiny run of the Fig. 1 protocol beside our EUBO."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pytest
 
 def _script(name):
     spec = importlib.util.spec_from_file_location(
-        name, os.path.join(os.path.dirname(__file__), "..", "benchmarks", f"{name}.py"))
+        name, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "paper", f"{name}.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

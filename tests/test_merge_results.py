@@ -1,17 +1,18 @@
-"""benchmarks/merge_results.py: several study folders become one results.csv."""
+"""tools/merge_results.py: several study folders become one results.csv."""
 
 import csv
+import importlib.util
 import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                                "benchmarks"))
+from april_jax.studies import report
 
-import merge_results  # noqa: E402
-from april_jax.studies import report  # noqa: E402
+_spec = importlib.util.spec_from_file_location(
+    "_tool_merge_results", os.path.join(os.path.dirname(__file__), "..", "tools", "merge_results.py"))
+merge_results = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(merge_results)
 
 
 def _study(folder, curves):

@@ -12,15 +12,15 @@ import time
 import jax
 import numpy as np
 import pytest
+from tiny_env import Reach
 
 import april_jax
 import envs
 from april_jax import driver
-from april_jax.studies import paper as studies
 from april_jax.core.es import ESConfig
-from april_jax.methods.loop import APRILConfig, APRILMethod
 from april_jax.core.policy import MLPPolicy
-from tiny_env import Reach
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.studies import paper as studies
 
 ENV = Reach()
 CONFIG = APRILConfig(es=ESConfig(budget=42))
@@ -112,7 +112,7 @@ def _env():
 def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
     args = ["run", "--env", "mountain_car", "--method", "april", "--runs", "2",
             "--iterations", "12", "--budget", "42", "--no-progress"]
-    cli = [sys.executable, "-m", "april_jax.cli.main"]
+    cli = [sys.executable, "-m", "april_jax.cli"]
     # JAX writes compile-cache entries in place: a process killed mid-write
     # could leave a truncated entry, so the killed run (and its resume) use none.
     killed_env = {**_env(), "APRIL_JAX_CACHE": "off"}
@@ -161,7 +161,6 @@ def test_sigkill_mid_run_then_resume_equals_an_uninterrupted_run(tmp_path):
 
 _DISTRIBUTED = """
 import sys
-sys.path.insert(0, {tests!r})
 from april_jax import driver
 driver.init_distributed("127.0.0.1:{port}", 2, int(sys.argv[1]))
 import jax, numpy as np
@@ -186,10 +185,9 @@ def _free_port():
 
 def test_two_processes_under_jax_distributed_give_the_one_process_results(tmp_path):
     """The run axis over the devices of two processes (gloo on CPU), gathered on each."""
-    script = _DISTRIBUTED.format(tests=os.path.dirname(os.path.abspath(__file__)),
-                                 port=_free_port(), ck=str(tmp_path / "ck.npz"),
-                                 out=str(tmp_path))
+    script = _DISTRIBUTED.format(port=_free_port(), ck=str(tmp_path / "ck.npz"), out=str(tmp_path))
     env = _env()
+    env["PYTHONPATH"] = os.path.dirname(os.path.abspath(__file__)) + os.pathsep + env["PYTHONPATH"]  # tiny_env
     env.pop("XLA_FLAGS", None)  # one device per process
     procs = [subprocess.Popen([sys.executable, "-c", script, str(i)], env=env, cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

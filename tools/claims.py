@@ -1,8 +1,8 @@
-"""Check the paper's claims (SPEC §7) against the studies' CSVs.
+"""Check the paper's claims (docs/design.md §7) against the studies' CSVs.
 
-    python benchmarks/claims.py [--fig2 results/fig2/results.csv] [--fig3 results/fig3/results.csv]
-    python benchmarks/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 40]
-    python benchmarks/claims.py --update README.md docs/*.md [--block fig2] [--check]
+    python tools/claims.py [--fig2 results/fig2/results.csv] [--fig3 results/fig3/results.csv]
+    python tools/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 40]
+    python tools/claims.py --update README.md docs/*.md [--block fig2] [--check]
 
 Reads the tidy results of ``fig2_cancer.py`` and ``fig3_mountain_car.py`` and
 prints, for each claim, the numbers that decide it:
@@ -21,22 +21,19 @@ printed beside.
 
 ``--markdown`` prints a study's tables from its ``results.csv`` instead, and
 ``--update`` regenerates the marked tables of the README and the docs pages
-(``benchmarks/tables.py``; docs/tables.md).
+(``april_jax/studies/tables.py``; docs/tables.md).
 """
 
 import argparse
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from april_jax.studies import report, tables
 
-from april_jax.studies import report  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import tables  # noqa: E402
-
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+"""The repository root: the blocks' results paths are relative to it (``--root``)."""
 
 def _stats(c, t):
     v = c.value[:, t - 1]
@@ -149,8 +146,12 @@ def mountain_car(curves):
 def _tables(args) -> int:
     """``--markdown`` / ``--update``: print or regenerate tables; the exit status."""
     if args.markdown:
-        print(tables.markdown(tables.load(args.markdown), settings=args.settings,
-                              methods=args.methods, queries=args.queries))
+        try:
+            print(tables.markdown(tables.load(args.markdown), settings=args.settings,
+                                  methods=args.methods, queries=args.queries))
+        except (FileNotFoundError, ValueError) as err:
+            print(f"claims: {err}", file=sys.stderr)
+            return 2
         return 0
     found, stale = set(), []
     for page in args.update:
@@ -183,7 +184,7 @@ def main(argv=None):
     ap.add_argument("--block", nargs="+", help="with --update: only these blocks")
     ap.add_argument("--check", action="store_true",
                     help="with --update: write nothing, exit 1 if a table is stale")
-    ap.add_argument("--root", default=tables.ROOT,
+    ap.add_argument("--root", default=ROOT,
                     help="with --update: the folder the blocks' results paths are relative "
                          "to (default: the repository root)")
     args = ap.parse_args(argv)
@@ -192,11 +193,11 @@ def main(argv=None):
     if os.path.exists(args.fig2):
         cancer(report.read_csv(args.fig2))
     else:
-        print(f"claims: no {args.fig2} (run benchmarks/fig2_cancer.py)")
+        print(f"claims: no {args.fig2} (run benchmarks/paper/fig2_cancer.py)")
     if os.path.exists(args.fig3):
         mountain_car(report.read_csv(args.fig3))
     else:
-        print(f"claims: no {args.fig3} (run benchmarks/fig3_mountain_car.py)")
+        print(f"claims: no {args.fig3} (run benchmarks/paper/fig3_mountain_car.py)")
     return 0
 
 

@@ -1,6 +1,6 @@
 """Merge the results of several study runs into one results folder, and plot it.
 
-    python benchmarks/merge_results.py --out results/full/fig2 \
+    python tools/merge_results.py --out results/full/fig2 \
         results/full/fig2_s0 results/full/fig2_s0_irl results/full/fig2_noise \
         [--figure docs/fig2_cancer.png] [--ylabel "final M + W of the best policy"]
 
@@ -16,11 +16,8 @@ iterations) are drawn over their own length.
 
 import argparse
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from april_jax.studies import report  # noqa: E402
+from april_jax.studies import report
 
 
 def merge(folders):

@@ -7,8 +7,11 @@ One CSV format for every study and for ``april run``::
 ``method`` is ``APRIL``, ``IRL``, ``CMA-ES`` (or an ablation's label),
 ``setting`` the noise level (cancer) or the task (mountain car), ``iteration``
 the number of queries (trajectories shown to the expert) from 1, ``value`` the
-SPEC metric of the best policy so far (lower is better for both tasks);
-cancer adds its survival rate. Files are written atomically.
+task's metric of the best policy so far (``docs/design.md`` §5; lower is better
+for both tasks); cancer adds its survival rate. Files are written atomically
+(:func:`write_text_atomic`, :func:`save_figure`, and :func:`write_bytes_atomic`,
+:func:`save_npz_atomic`, :func:`atomic_path`, :func:`append_line` for the
+scripts: the project's one implementation, re-exported here).
 """
 
 from __future__ import annotations
@@ -17,13 +20,15 @@ import csv
 import io
 import math
 import os
-import tempfile
-from typing import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["Curve", "checkpoints", "health_table", "read_csv", "summary_table", "tidy_rows",
-           "write_csv", "write_text_atomic", "plot_curves"]
+from april_jax._io import append_line, atomic_path, save_npz_atomic, write_bytes_atomic, write_text_atomic
+
+__all__ = ["Curve", "append_line", "atomic_path", "checkpoints", "health_table", "plot_curves",
+           "print_health", "read_csv", "save_figure", "save_npz_atomic", "summary_table",
+           "tidy_rows", "write_bytes_atomic", "write_csv", "write_text_atomic"]
 
 CHECKPOINTS = (5, 10, 15, 20, 25, 30, 40)
 
@@ -92,37 +97,6 @@ def write_csv(path: str, curves: Sequence[Curve]) -> None:
         write_text_atomic(os.path.splitext(path)[0] + "_health.csv", buf.getvalue())
 
 
-def write_text_atomic(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: a temporary file beside it, fsync, rename.
-
-    Readers see the old file or the new one, never a part; the directory is
-    fsynced too, so the rename survives a crash.
-    """
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:
-        dfd = os.open(d, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:
-        pass
-    finally:
-        os.close(dfd)
-
-
 HEALTH_LABELS = {"nonfinite": "non-finite trajectories",
                  "dropped_clusters": "dropped clusters",
                  "unconverged": "unconverged RankSVM solves"}
@@ -149,6 +123,38 @@ def health_table(curves: Sequence[Curve]) -> str:
                          f"{int(np.sum(v > 0))}/{v.size}, {int(v.sum())} ({int(v.max())})")
         lines.append(f"| {c.method} | {c.setting} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+#: Health counts printed as an information line, not a column of the table:
+#: AEUS solves left at float32's floor (APRILConfig.solver); re-solving them in
+#: float64 changed no self-training choice (benchmarks/studies/unconverged.py).
+_INFORMATIONAL_HEALTH = ("unconverged",)
+
+
+def print_health(curves: Sequence[Curve]) -> None:
+    """Print the numerical health of ``curves``: the table of real trouble
+    (:func:`health_table`, nothing when there is none), then one information
+    line per informational count (unconverged AEUS solves) that is nonzero
+    somewhere.
+
+    Args:
+      curves: the study's curves; their ``health`` holds per-run counts.
+    """
+    table = health_table([Curve(
+        c.method, c.setting, c.value, c.extras,
+        {k: v for k, v in c.health.items() if k not in _INFORMATIONAL_HEALTH})
+        for c in curves])
+    if table:
+        print("numerical health (runs affected / runs, total count (largest in one run)):")
+        print(table)
+    for k in _INFORMATIONAL_HEALTH:
+        cells = [f"{c.method} {c.setting}: {int(np.sum(v > 0))}/{v.size} runs, {int(v.sum())} "
+                 f"({int(v.max())})" for c in curves
+                 if (v := c.health.get(k)) is not None and v.size and v.max() > 0]
+        if cells:
+            print(f"info, not a fault: {HEALTH_LABELS[k]} (AEUS, at float32's floor; "
+                  f"re-solved in float64 they changed no self-training choice on cancer, "
+                  f"benchmarks/studies/unconverged.py): " + "; ".join(cells))
 
 
 def read_csv(path: str) -> list[Curve]:
@@ -259,18 +265,17 @@ def plot_curves(path: str, panels: Sequence[tuple[str, Sequence[Curve]]], ylabel
 
 
 def save_figure(fig, path: str, dpi: int = 110) -> None:
-    """Write a matplotlib figure to ``path`` atomically (temporary file in the
-    same folder + ``os.replace``) and close it."""
+    """Write a matplotlib figure to ``path`` atomically and close it.
+
+    Args:
+      fig: the figure; closed afterwards, written or not.
+      path: the destination; the format follows its extension.
+      dpi: resolution of a raster format.
+    """
     import matplotlib.pyplot as plt
 
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-", suffix=os.path.splitext(path)[1])
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=dpi)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.remove(tmp)

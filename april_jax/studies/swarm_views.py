@@ -2,17 +2,16 @@
 
 Both need the ``[plot]`` extra (matplotlib; the GIF also Pillow, which
 matplotlib installs); without it they return False and write nothing. Files
-are written atomically (temporary file + ``os.replace``).
+are written atomically (temporary file, fsync, rename).
 """
 
 from __future__ import annotations
 
-import os
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
-from april_jax.studies.report import save_figure
+from april_jax.studies.report import atomic_path, save_figure
 
 __all__ = ["plot_paths", "value_of", "write_gif"]
 
@@ -121,9 +120,9 @@ def write_gif(path: str, paths: np.ndarray, radius: float, title: str = "",
         return discs + trails + [label]
 
     anim = FuncAnimation(fig, show, frames=frames, blit=False)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}.gif"
-    anim.save(tmp, writer=PillowWriter(fps=fps), dpi=70)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path) as tmp:
+            anim.save(tmp, writer=PillowWriter(fps=fps), dpi=70)
+    finally:
+        plt.close(fig)
     return True

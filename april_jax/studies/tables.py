@@ -1,10 +1,11 @@
 """Markdown tables of the studies, generated from their ``results.csv``.
 
-    python benchmarks/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 15 40]
-    python benchmarks/claims.py --update README.md docs/*.md [--block fig2] [--check]
+    python tools/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 15 40]
+    python tools/claims.py --update README.md docs/*.md [--block fig2] [--check]
 
-``--markdown`` prints the tables of one study (a results folder or its CSV).
-``--update`` rewrites, in place, every block of a page marked
+The command line is ``tools/claims.py``; this module renders. :func:`markdown`
+gives the tables of one study (a results folder or its CSV); :func:`update`
+rewrites, in place, every block of a page marked
 
     <!-- begin: NAME | RESULTS [--settings ...] [--methods ...] [--queries ...] -->
     ...
@@ -14,9 +15,12 @@ with the table those arguments give, so a table in the docs cannot drift
 from its data (docs/tables.md). The task of a curve is read from its setting:
 a noise level or ``cancer …`` is cancer, ``mountain_car …`` mountain car,
 ``aggregation`` / ``dispersion`` the swarm. A Fig. 1 folder
-(benchmarks/fig1_artificial.py; its CSV's header is :data:`FIG1_COLUMNS`)
+(benchmarks/paper/fig1_artificial.py; its CSV's header is :data:`FIG1_COLUMNS`)
 gives its summary table (``--queries`` are the comparison counts), or with
-``--claims`` the table of the paper's three readings.
+``--claims`` the table of the paper's three readings; ``--rules RULE`` pairs
+two rules' settings run for run (:func:`rules_table`, what
+``benchmarks/studies/best_rules.py`` prints), and ``--by SCRIPT`` marks a block
+that another script renders (the page's update skips it).
 """
 
 from __future__ import annotations
@@ -26,21 +30,20 @@ import math
 import os
 import re
 import shlex
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 
 from april_jax.studies import report
 
-__all__ = ["Block", "FIG1_COLUMNS", "Fig1", "UpdateResult", "add_table_arguments", "blocks",
-           "fig1_claims_table", "fig1_summary_table", "load", "load_fig1", "markdown",
-           "swarm_table", "task_of", "update"]
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-"""The repository root: a block's results path is relative to it."""
+__all__ = ["Block", "FIG1_COLUMNS", "Fig1", "RULE_PAIRS", "UpdateResult", "add_table_arguments",
+           "blocks", "fig1_claims_table", "fig1_summary_table", "load", "load_fig1", "markdown",
+           "rule_pairs", "rules_table", "swarm_table", "task_of", "update"]
 
 SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
-"""As :data:`april_jax.studies.paper.SUCCESS` (reached the top; M + W < 0.1)."""
+"""Success by task, as the envs' ``success_threshold()`` (mountain car: reached the
+top, steps < 1000; cancer: M + W < 0.1)."""
 
 SWARM_TARGETS = ("aggregation", "dispersion")
 
@@ -63,12 +66,16 @@ def task_of(setting: str) -> str:
 
 
 def load(path: str) -> list[report.Curve]:
-    """The curves of a results folder (its ``results.csv``) or of a CSV file."""
+    """The curves of a results folder (its ``results.csv``) or of a CSV file.
+
+    Raises:
+      FileNotFoundError: there is no such folder or file.
+    """
     if os.path.isdir(path):
         path = os.path.join(path, "results.csv")
     if not os.path.isfile(path):
-        raise SystemExit(f"claims: no results at {path} (give a study's results folder or "
-                         f"its results.csv)")
+        raise FileNotFoundError(f"tables: no results at {path} (give a study's results folder "
+                                f"or its results.csv)")
     return report.read_csv(path)
 
 
@@ -127,7 +134,7 @@ def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None =
 
 
 # --------------------------------------------------------------------------- #
-# Fig. 1 (benchmarks/fig1_artificial.py): its own tidy format.
+# Fig. 1 (benchmarks/paper/fig1_artificial.py): its own tidy format.
 # --------------------------------------------------------------------------- #
 
 #: The header of Fig. 1's ``results.csv``: ``value`` is ⟨u_best, w*⟩ after
@@ -148,13 +155,18 @@ class Fig1(NamedTuple):
 
 
 def load_fig1(path: str) -> Fig1:
-    """Fig. 1's results folder (``results.csv`` and, when present, ``timing.json``)."""
+    """Fig. 1's results folder (``results.csv`` and, when present, ``timing.json``).
+
+    Raises:
+      FileNotFoundError: no results.csv there.
+      ValueError: the CSV is not Fig. 1's, or a part is incomplete or repeated.
+    """
     import csv
     import json
     folder = path if os.path.isdir(path) else os.path.dirname(path)
     csv_path = os.path.join(folder, "results.csv") if os.path.isdir(path) else path
     if not os.path.isfile(csv_path):
-        raise SystemExit(f"tables: no Fig. 1 results at {csv_path}")
+        raise FileNotFoundError(f"tables: no Fig. 1 results at {csv_path}")
     cells: dict = {}
     with open(csv_path, newline="", encoding="utf-8") as f:
         reader = csv.reader(f)
@@ -317,20 +329,14 @@ def _block_table(args: str, root: str) -> str:
     add_table_arguments(ap)
     ap.add_argument("--claims", action="store_true")  # Fig. 1: the paired-differences table
     ap.add_argument("--rules", choices=["best", "equal", "eubo", "thompson"],
-                    default=None)  # best_rules.py's pairs
+                    default=None)  # rules_table's pairs (best_rules.py)
     try:
         a = ap.parse_args(shlex.split(args))
     except (argparse.ArgumentError, SystemExit) as err:
         raise ValueError(f"tables: bad block arguments {args!r}: {err}") from None
     path = os.path.join(root, a.results)
     if a.rules is not None:
-        import importlib.util
-
-        spec = importlib.util.spec_from_file_location(
-            "_best_rules", os.path.join(os.path.dirname(os.path.abspath(__file__)), "best_rules.py"))
-        best_rules = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(best_rules)
-        return best_rules.table(load(path), a.queries or [10, 20, 30, 40], a.rules)
+        return rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
     if _is_fig1(path):
         if a.claims:
             return fig1_claims_table(load_fig1(path))
@@ -356,15 +362,29 @@ def _results_file(args: str, root: str) -> str:
 
 
 def update(path: str, names: Sequence[str] | None = None, *, check: bool = False,
-           root: str = ROOT) -> UpdateResult:
+           root: str | None = None) -> UpdateResult:
     """Regenerate the marked blocks of the page ``path`` (all, or those in ``names``).
 
     A block whose results file is missing is skipped, and so is one marked
-    ``--by SCRIPT`` (another script renders it, e.g. ``ecosystem.py
-    --update-docs``). With ``check`` nothing is
+    ``--by SCRIPT`` (another script renders it, e.g.
+    ``benchmarks/studies/ecosystem.py --update-docs``). With ``check`` nothing is
     written (``changed`` then lists the stale blocks). The page is rewritten
     atomically, and only when a block changed.
+
+    Args:
+      path: the page (markdown).
+      names: only these blocks (default: every block).
+      check: write nothing; report the stale blocks as ``changed``.
+      root: the folder the blocks' results paths are relative to (default the
+        current folder; ``tools/claims.py`` passes the repository root).
+
+    Returns:
+      :class:`UpdateResult`.
+
+    Raises:
+      ValueError: a broken marker (no end, a name twice) or bad block arguments.
     """
+    root = os.getcwd() if root is None else root
     with open(path, encoding="utf-8") as f:
         text = f.read()
     changed, unchanged, skipped = [], [], []
@@ -374,7 +394,7 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
             continue
         by = _rendered_by(b.args)
         if by is not None:
-            skipped.append((b.name, f"rendered by benchmarks/{by}"))
+            skipped.append((b.name, f"rendered by {by}"))
             continue
         csv_path = _results_file(b.args, root)
         if not os.path.exists(csv_path):
@@ -388,3 +408,83 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
     if changed and not check:
         report.write_text_atomic(path, "".join(pieces))
     return UpdateResult(path, changed, unchanged, skipped)
+
+
+# --------------------------------------------------------------------------- #
+# Two rules side by side, run for run (benchmarks/studies/best_rules.py).
+# --------------------------------------------------------------------------- #
+
+RULE_PAIRS = {"best": (", best utility", "last_winner", "utility"),
+              "equal": (", equal tie", "skip", "tie"),
+              "eubo": (" eubo", "aeus", "eubo", " aeus"),
+              "thompson": (" thompson", "aeus", "thompson", " aeus")}
+"""rule → (the second setting's suffix, the first's name, the second's name[, the
+first setting's suffix]): ``X`` pairs with ``X, best utility``; ``X aeus`` (an
+``april run --criterion aeus`` setting) with ``X eubo`` / ``X thompson``."""
+
+
+def _mean_se_text(x: np.ndarray) -> str:
+    se = x.std(ddof=1) / math.sqrt(len(x)) if len(x) > 1 else float("nan")
+    return f"{x.mean():.3g} ± {se:.2g}"
+
+
+def rule_pairs(curves: Sequence[report.Curve], suffix: str = RULE_PAIRS["best"][0],
+               first_suffix: str = "") -> list[tuple[report.Curve, report.Curve]]:
+    """The pairs (setting ``X + first_suffix``, setting ``X + suffix``) of ``curves``,
+    in the order of the second settings."""
+    by = {c.setting: c for c in curves}
+    out = []
+    for s, c in by.items():
+        if s.endswith(suffix) and s[: -len(suffix)] + first_suffix in by:
+            out.append((by[s[: -len(suffix)] + first_suffix], c))
+    return out
+
+
+def _at_top(setting: str, x: np.ndarray) -> str:
+    if not setting.startswith("mountain_car"):
+        return ""
+    return f" {np.mean(x < SUCCESS['mountain_car'][1]):.0%} |"
+
+
+def rules_table(curves: Sequence[report.Curve], queries: Sequence[int], rule: str = "best") -> str:
+    """Two rules side by side, paired run for run (same seeds: run r of one is
+    run r of the other).
+
+    Per pair of :data:`RULE_PAIRS` ``[rule]`` and query count: the mean ±
+    standard error of the best policy's true performance under each rule and
+    of the paired difference second − first (lower is better, so a negative
+    difference means the second rule helped), how many runs differ at all,
+    and on mountain car the share of runs at the top under each rule.
+
+    Raises:
+      ValueError: an unknown ``rule``, no pair in ``curves``, paired curves of
+        different shapes, or a query count out of range.
+    """
+    if rule not in RULE_PAIRS:
+        raise ValueError(f"tables: rule must be one of {', '.join(RULE_PAIRS)}, got {rule!r}")
+    suffix, first, second, *rest = RULE_PAIRS[rule]
+    first_suffix = rest[0] if rest else ""
+    found = rule_pairs(curves, suffix, first_suffix)
+    if not found:
+        raise ValueError(f"best_rules: no setting has both rules ('X{first_suffix}' and "
+                         f"'X{suffix}')")
+    top = any(last.setting.startswith("mountain_car") for last, _ in found)
+    extra = f" {first} at the top | {second} at the top |" if top else ""
+    lines = [f"| setting | queries | {first} | {second} | {second} − {first} | runs differing |"
+             + extra,
+             "|---|---:|---|---|---|---:|" + ("---:|---:|" if top else "")]
+    for last, util in found:
+        if last.value.shape != util.value.shape:
+            raise ValueError(f"best_rules: {last.setting!r}: {last.value.shape} runs x queries "
+                             f"against {util.value.shape}")
+        for q in queries:
+            if not 1 <= q <= last.points:
+                raise ValueError(f"best_rules: --queries {q} outside 1..{last.points}")
+            a, b = last.value[:, q - 1], util.value[:, q - 1]
+            cells = (_at_top(last.setting, a) + _at_top(last.setting, b)) if top else ""
+            if top and not cells:
+                cells = " | |"
+            shown = last.setting[: len(last.setting) - len(first_suffix)]
+            lines.append(f"| {shown} | {q} | {_mean_se_text(a)} | {_mean_se_text(b)} | "
+                         f"{_mean_se_text(b - a)} | {int(np.sum(a != b))}/{len(a)} |" + cells)
+    return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""Fig. 1 of the paper: the artificial active-ranking study (SPEC §6).
+"""Fig. 1 of the paper: the artificial active-ranking study (docs/design.md §6).
 
 For each dimension d and each run: a target ``w*`` uniform on the L2 unit
 sphere, a fixed pool S of 1000 points uniform on the L1 unit sphere (normalised
@@ -27,9 +27,9 @@ the others. With ``--resume`` the results.csv, timing.json, figure and tables
 also keep the other methods' finished parts already in ``OUT/partial/`` (same
 settings), so the new methods join a finished study.
 
-    python benchmarks/fig1_artificial.py                       # the full study
-    python benchmarks/fig1_artificial.py --dims 10 --runs 11 --iterations 30
-    python benchmarks/fig1_artificial.py --methods EUBO Thompson --resume   # issue 21's two
+    python benchmarks/paper/fig1_artificial.py                       # the full study
+    python benchmarks/paper/fig1_artificial.py --dims 10 --runs 11 --iterations 30
+    python benchmarks/paper/fig1_artificial.py --methods EUBO Thompson --resume   # issue 21's two
 
 Writes ``OUT/results.csv`` (tidy: ``method,dim,run,iteration,value,rescaled``,
 iteration = comparisons made so far, from 1; rescaled = the value rescaled by
@@ -47,162 +47,13 @@ import json
 import os
 import sys
 import time
-from typing import NamedTuple
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _devices import set_host_devices  # noqa: E402  (before JAX starts)
+import jax
+import numpy as np
 
-if __name__ == "__main__":
-    set_host_devices(sys.argv[1:])
-
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from april_jax.ranking import archive as A  # noqa: E402
-from april_jax.ranking import bayes  # noqa: E402
-from april_jax.ranking import criteria  # noqa: E402
-from april_jax.ranking import version_space as V  # noqa: E402
-from april_jax.studies import report  # noqa: E402
-
-import tables  # noqa: E402  (benchmarks/tables.py: the tables, generated from results.csv)
-
-METHODS = ("AEUS", "eEUS", "Random", "Max-Coord")
-"""The paper's criteria: the default ``--methods``."""
-BAYES_METHODS = ("EUBO", "Thompson")
-"""Issue 21's Bayesian criteria (``april_jax.ranking.bayes``), by ``--methods``."""
-ALL_METHODS = METHODS + BAYES_METHODS
-POOL_SIZE = 1000
-
-
-class RunState(NamedTuple):
-    ranking: A.Ranking
-    queried: jax.Array  # (M,) bool
-    best: jax.Array  # () int32, pool index of u_best
-    samples: jax.Array  # (N, d) version-space samples (eEUS only; else (1, d))
-    key: jax.Array
-
-
-def make_problem(key, dim, pool):
-    """w* (d,) uniform on the L2 sphere; S (M, d) on the L1 sphere or simplex."""
-    k_w, k_s = jax.random.split(key)
-    w = jax.random.normal(k_w, (dim,))
-    w = w / jnp.linalg.norm(w)
-    if pool == "l1":
-        s = jax.random.laplace(k_s, (POOL_SIZE, dim))
-        s = s / jnp.sum(jnp.abs(s), axis=1, keepdims=True)
-    else:
-        s = jax.random.dirichlet(k_s, jnp.ones(dim), (POOL_SIZE,))
-    return w, s
-
-
-def init_state(key, pool, iterations, num_samples, with_samples):
-    k0, k_ball, k_run = jax.random.split(key, 3)
-    first = jax.random.randint(k0, (), 0, POOL_SIZE)
-    dim = pool.shape[1]
-    ranking = A.add(A.init_ranking(iterations + 1, dim), pool[first], jnp.bool_(False))
-    samples = (V.uniform_ball(k_ball, num_samples, dim) if with_samples
-               else jnp.zeros((1, dim), jnp.float32))
-    return RunState(ranking, jnp.zeros(POOL_SIZE, bool).at[first].set(True),
-                    first.astype(jnp.int32), samples, k_run)
-
-
-def _pick(scores, queried):
-    """The unqueried index of largest score; NaN and ±inf scores rank lowest but above queried ones."""
-    low = jnp.finfo(scores.dtype).min
-    scores = jnp.where(jnp.isfinite(scores), scores, low)
-    return jnp.argmax(jnp.where(queried, -jnp.inf, scores)).astype(jnp.int32)
-
-
-def make_step(method, sampler, warm="path"):
-    """One comparison for one run: choose, ask the expert, update."""
-
-    def step(state: RunState, w_star, pool):
-        key, k_sel, k_vs = jax.random.split(state.key, 3)
-        u_best = pool[state.best]
-        samples = state.samples
-        if method == "AEUS":
-            scores = criteria.aeus(state.ranking, pool[:, None, :], method="queue", warm=warm).value
-            idx = jnp.argmax(jnp.where(state.queried, -jnp.inf, scores)).astype(jnp.int32)
-        elif method == "eEUS":
-            vs = V.sample_version_space(k_vs, state.ranking.rows(), state.ranking.mask,
-                                        samples, sampler)
-            samples = vs.samples
-            idx = V.select_eeus(samples, pool, u_best, state.queried)
-        elif method == "Random":
-            idx = V.select_random(k_sel, state.queried)
-        elif method == "EUBO":
-            post = bayes.laplace(state.ranking)  # once per iteration, shared by the pool
-            scores = bayes.eubo(state.ranking, pool[:, None, :], posterior=post).log_improvement
-            idx = _pick(scores, state.queried)
-        elif method == "Thompson":
-            post = bayes.laplace(state.ranking)
-            idx = _pick(bayes.thompson(state.ranking, pool[:, None, :], k_sel, posterior=post),
-                        state.queried)
-        else:
-            idx = V.select_max_coord(pool, state.queried)
-        u = pool[idx]
-        new_wins = u @ w_star > u_best @ w_star
-        ranking = A.add(state.ranking, u, new_wins)
-        best = jnp.where(new_wins, idx, state.best).astype(jnp.int32)
-        new = RunState(ranking, state.queried.at[idx].set(True), best, samples, key)
-        return new, pool[best] @ w_star
-
-    return step
-
-
-def run_method(method, dim, args, keys, progress):
-    """All runs of one (method, dimension): ``values`` (runs, iterations) and the pools' span.
-
-    The runs are split over the host devices (``shard_map``; padded with
-    copies of the last run to a multiple of the device count, dropped after);
-    each device goes through its runs one at a time or in small vmapped groups.
-    """
-    runs = len(keys)
-    devices = jax.devices()
-    pad = (-runs) % len(devices)
-    keys_padded = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)]) if pad else keys
-    problems = jax.vmap(lambda k: make_problem(k, dim, args.pool))(keys_padded)
-    w_star, pools = problems
-    sampler = V.SamplerConfig()
-    with_samples = method == "eEUS"
-    init = jax.jit(jax.vmap(lambda k, p: init_state(
-        jax.random.fold_in(k, 1), p, args.iterations, sampler.num_samples, with_samples)))
-    state = init(keys_padded, pools)
-    one = make_step(method, sampler, args.warm)
-    if method == "eEUS":
-        # Runs in small groups: a (runs x samples x pool) batch falls out of
-        # cache; lax.map over groups of 4 was 2x faster than one vmap.
-        local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p), batch_size=4)  # noqa: E731
-    elif method == "AEUS":
-        # One run at a time, each through the solver's work queue: 7x faster
-        # than vmapped chunks over runs (most pair problems converge at once).
-        local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p))  # noqa: E731
-    elif method in ("EUBO", "Thompson"):
-        # One run at a time as well: vmapped, the Laplace fit's batched
-        # Cholesky inside shard_map stalled on two host devices (as the batched
-        # eigendecomposition of CMA-ES did in the loop).
-        local = lambda s, w, p: jax.lax.map(lambda x: one(*x), (s, w, p))  # noqa: E731
-    else:
-        local = jax.vmap(one)
-    if len(devices) > 1:
-        mesh = jax.make_mesh((len(devices),), ("runs",), axis_types=(jax.sharding.AxisType.Explicit,))
-        spec = jax.sharding.PartitionSpec("runs")
-        # check_vma=False: the solvers build loop carries from constants (replicated)
-        # that become per-run values; every run is independent, so nothing is lost.
-        local = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec, spec), out_specs=(spec, spec),
-                              check_vma=False)
-        sharding = jax.sharding.NamedSharding(mesh, spec)
-        state, w_star, pools = jax.device_put((state, w_star, pools), sharding)
-    step = jax.jit(local)
-    values = np.zeros((runs + pad, args.iterations), np.float32)
-    for it in range(args.iterations):
-        state, value = step(state, w_star, pools)
-        values[:, it] = np.asarray(value)
-        progress(1)
-    scores = np.asarray(pools) @ np.asarray(w_star)[:, :, None]  # (runs, M, 1)
-    span = (scores.min(axis=(1, 2))[:runs], scores.max(axis=(1, 2))[:runs])
-    return values[:runs], span
+from april_jax import use_compile_cache, use_host_devices
+from april_jax.studies import report, tables
+from april_jax.studies.fig1 import ALL_METHODS, BAYES_METHODS, METHODS, POOL_SIZE, run_method
 
 
 def _partial_path(out, method, dim):
@@ -211,12 +62,9 @@ def _partial_path(out, method, dim):
 
 def save_partial(out, method, dim, values, span, seconds, settings):
     """One finished (method, dimension), atomically (``--resume`` reads it back)."""
-    path = _partial_path(out, method, dim)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, values=values, lo=span[0], hi=span[1], seconds=np.float64(seconds),
-             settings=np.array(json.dumps(settings, sort_keys=True)))
-    os.replace(tmp, path)
+    report.save_npz_atomic(_partial_path(out, method, dim), values=values, lo=span[0], hi=span[1],
+                           seconds=np.float64(seconds),
+                           settings=np.array(json.dumps(settings, sort_keys=True)))
 
 
 def load_partial(out, method, dim, settings):
@@ -279,9 +127,7 @@ def plot(path, results, dims, methods):
         ax.axis("off")
     fig.suptitle(f"Artificial active ranking (mean, 25–75 % band, {results[(methods[0], dims[0])][0].shape[0]} runs)")
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    report.save_figure(fig, path, dpi=110)
 
 
 def _rescaled(results, method, dim):
@@ -289,7 +135,9 @@ def _rescaled(results, method, dim):
     return (v - lo[:, None]) / (hi - lo)[:, None]
 
 
-def main(argv=None):
+def main(argv=None, *, host_devices: bool = False):
+    """The study; ``host_devices``: first ask for ``--devices`` host devices
+    (the command line does; JAX must not have started yet)."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dims", type=int, nargs="+", default=[10, 20, 50, 100])
     ap.add_argument("--runs", type=int, default=101)
@@ -316,9 +164,10 @@ def main(argv=None):
     for d in args.dims:
         if d < 2:
             ap.error(f"--dims must be >= 2, got {d}")
+    if host_devices:
+        use_host_devices(args.devices)
     os.makedirs(args.out, exist_ok=True)
-    from april_jax.cli.main import _compile_cache
-    _compile_cache()
+    use_compile_cache()
 
     settings = {"runs": args.runs, "iterations": args.iterations, "seed": args.seed, "pool": args.pool,
                 "warm": args.warm}
@@ -351,7 +200,8 @@ def main(argv=None):
     for method, dim in todo:
         keys = jax.random.split(jax.random.fold_in(jax.random.key(args.seed), dim), args.runs)
         t0 = time.perf_counter()
-        results[(method, dim)] = run_method(method, dim, args, keys, tick)
+        results[(method, dim)] = run_method(method, dim, keys, iterations=args.iterations, pool=args.pool,
+                                            warm=args.warm, progress=tick)
         timing[(method, dim)] = time.perf_counter() - t0
         save_partial(args.out, method, dim, *results[(method, dim)], timing[(method, dim)], settings)
     close()
@@ -388,8 +238,9 @@ def main(argv=None):
     print(f"\nwall time {wall:.1f} s on {len(jax.devices())} {jax.devices()[0].platform} device(s) "
           f"({os.cpu_count()} CPUs); the parts' own times (the time column, from the run that computed "
           f"each) add up to {sum(timing.values()):.1f} s")
-    print(f"wrote {os.path.join(args.out, 'results.csv')}" + (f" and {os.path.join(args.out, 'fig1.png')}" if wrote_png else ""))
+    png = f" and {os.path.join(args.out, 'fig1.png')}" if wrote_png else ""
+    print(f"wrote {os.path.join(args.out, 'results.csv')}" + png)
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:], host_devices=True)

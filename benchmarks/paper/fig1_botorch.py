@@ -1,10 +1,10 @@
 """Fig. 1's protocol with BoTorch's EUBO side by side with ours (issue 21, item 3).
 
-The same runs as ``benchmarks/fig1_artificial.py``: for run r of dimension d,
+The same runs as ``benchmarks/paper/fig1_artificial.py``: for run r of dimension d,
 the same target ``w*``, pool S (1000 points on the L1 unit sphere) and first
 point ``u_0``, derived from the study's key exactly as its ``main`` and
 ``run_method`` do (``fold_in(key(seed), d)`` split into the study's run count,
-then ``make_problem`` and ``init_state``, imported from that module). Each
+then ``make_problem`` and ``init_state``, from :mod:`april_jax.studies.fig1`). Each
 iteration a criterion picks an unqueried pool point u, the noiseless expert
 compares it with ``u_best`` using ``w*``, and the performance is
 ``⟨u_best, w*⟩`` after n comparisons (n = 1, 2, …, as results.csv's
@@ -40,10 +40,10 @@ ours is timed on each run just before BoTorch's run (the load of a shared
 machine drifts), and the BoTorch/ours ratio is of those medians. Torch is
 seeded per run (fit_gpytorch_mll's restarts draw from the priors).
 
-    python benchmarks/fig1_botorch.py                        # d = 10 20, 21 runs x 30, both kernels
-    python benchmarks/fig1_botorch.py --dims 10 --runs 2 --iterations 5
-    python benchmarks/fig1_botorch.py --resume               # keep OUT/partial's finished runs
-    taskset -c 1 python benchmarks/fig1_botorch.py           # a machine shared with another job
+    python benchmarks/paper/fig1_botorch.py                        # d = 10 20, 21 runs x 30, both kernels
+    python benchmarks/paper/fig1_botorch.py --dims 10 --runs 2 --iterations 5
+    python benchmarks/paper/fig1_botorch.py --resume               # keep OUT/partial's finished runs
+    taskset -c 1 python benchmarks/paper/fig1_botorch.py           # a machine shared with another job
 
 On a 2-core machine shared with another job, our step at d = 20 took either
 1.7 ms or 8 ms per call (XLA's CPU runtime waking worker threads on a busy
@@ -73,14 +73,13 @@ import time
 import warnings
 
 os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false")  # XLA's Eigen ops on one thread
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-import fig1_artificial as F  # noqa: E402  (make_problem, init_state, make_step: the Fig. 1 protocol)
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 
-from april_jax.studies import report  # noqa: E402
-from april_jax.ranking import version_space as V  # noqa: E402
+from april_jax.ranking import version_space as V
+from april_jax.studies import fig1 as F  # make_problem, init_state, make_step: the Fig. 1 protocol
+from april_jax.studies import report
 
 KERNELS = ("linear", "rbf")
 COUNTS = (5, 10, 15, 20, 25, 30)
@@ -105,7 +104,7 @@ def read_fig1(path: str) -> tuple[dict, dict]:
     """
     csv_path = os.path.join(path, "results.csv")
     if not os.path.exists(csv_path):
-        raise SystemExit(f"--fig1: no {csv_path}; run benchmarks/fig1_artificial.py "
+        raise SystemExit(f"--fig1: no {csv_path}; run benchmarks/paper/fig1_artificial.py "
                          f"--methods EUBO --out {path} first")
     cells: dict[int, dict[tuple[int, int], float]] = {}
     with open(csv_path, newline="") as f:
@@ -203,13 +202,13 @@ def time_ours(probs, iterations: int, step=None):
 def _botorch():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # torch.jit.script's FutureWarning at gpytorch's import
-        import torch
         import botorch
         import gpytorch
+        import torch
         from botorch.acquisition.preference import AnalyticExpectedUtilityOfBestOption
+        from botorch.exceptions.errors import ModelFittingError
         from botorch.fit import fit_gpytorch_mll
         from botorch.models.pairwise_gp import PairwiseGP, PairwiseLaplaceMarginalLogLikelihood
-        from botorch.exceptions.errors import ModelFittingError
         from gpytorch.constraints import Interval
         from gpytorch.kernels import LinearKernel, ScaleKernel
         from gpytorch.priors import SmoothedBoxPrior
@@ -304,15 +303,9 @@ def _part_path(out, dim, kernel):
 
 
 def save_part(out, dim, kernel, part, settings):
-    path = _part_path(out, dim, kernel)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".tmp.npz"
-    with open(tmp, "wb") as f:
-        np.savez(f, settings=np.array(json.dumps(settings, sort_keys=True)),
-                 **{k: v for k, v in part.items()})
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    """One (d, kernel) part so far, atomically (``--resume`` reads it back)."""
+    report.save_npz_atomic(_part_path(out, dim, kernel),
+                           settings=np.array(json.dumps(settings, sort_keys=True)), **part)
 
 
 def load_part(out, dim, kernel, settings):
@@ -388,9 +381,7 @@ def plot(path, ours, parts, dims, kernels):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path + ".tmp.png"
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    report.save_figure(fig, path, dpi=110)
 
 
 # ----------------------------------------------------------------------------- main
@@ -415,7 +406,7 @@ def main(argv=None):
     except ImportError as e:
         print(f"fig1_botorch: BoTorch is not importable ({e}); install the extra:\n    {INSTALL}",
               file=sys.stderr)
-        raise SystemExit(2)
+        raise SystemExit(2) from None
     runs, iterations = args.runs, args.iterations
     counts = [n for n in COUNTS if n <= iterations] or [iterations]
     t_start = time.perf_counter()

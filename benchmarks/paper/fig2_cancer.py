@@ -1,13 +1,14 @@
 """Fig. 2 of the paper: cancer treatment, APRIL vs IRL vs CMA-ES at each noise level.
 
-    python benchmarks/fig2_cancer.py [--noise 0 0.05 0.1 0.2] [--runs 101]
+    python benchmarks/paper/fig2_cancer.py [--noise 0 0.05 0.1 0.2] [--runs 101]
         [--iterations 40] [--seed 0] [--out results/fig2] [--methods april irl irl-goal cmaes]
         [--budget 200] [--preference final_sum|survival] [--irl-budget 2000] [--irl-iterations 10] [--resume]
 
 APRIL and CMA-ES run ``--iterations`` queries; the two IRL readings run
 ``--irl-iterations`` iterations (default 10: the paper's claims concern its
 2nd and 7th), ``irl-goal`` with a policy-search budget of ``--irl-budget``
-(2000, an RL solver's budget; docs/cancer.md). Writes ``OUT/results.csv`` (``method,setting,run,iteration,value,survival``:
+(2000, an RL solver's budget; docs/cancer.md). Writes ``OUT/results.csv``
+(``method,setting,run,iteration,value,survival``:
 setting = noise σ, iteration = queries from 1, value = mean final M + W of the
 best policy over 100 evaluation rollouts, survival its survival rate) and
 ``OUT/fig2_cancer.png``; prints mean ± standard error (median; success rate
@@ -17,14 +18,10 @@ Every (method, noise) pair checkpoints after each step under
 """
 
 import argparse
-import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from april_jax.studies import paper as studies  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
+from april_jax import use_compile_cache
+from april_jax.studies import paper as studies
 
 
 def main(argv=None):
@@ -34,7 +31,7 @@ def main(argv=None):
                     help="the emulated expert: final_sum (the paper's) or survival")
     ap.add_argument("--irl-budget", type=int, default=studies.IRL_BUDGET,
                     help="irl-goal's policy-search budget per iteration (default "
-                         f"{studies.IRL_BUDGET}; irl, SPEC §6's reading, keeps --budget)")
+                         f"{studies.IRL_BUDGET}; irl, docs/design.md §6's reading, keeps --budget)")
     ap.add_argument("--irl-iterations", type=int, default=studies.IRL_ITERATIONS,
                     help=f"IRL iterations (default {studies.IRL_ITERATIONS}, at most --iterations)")
     studies.add_study_arguments(ap, "results/fig2")
@@ -47,7 +44,7 @@ def main(argv=None):
         ap.error(f"--irl-iterations must be an integer >= 1, got {args.irl_iterations}")
     if any(not s >= 0 for s in args.noise):
         ap.error(f"--noise levels must be >= 0, got {args.noise}")
-    _compile_cache()
+    use_compile_cache()
     t0 = time.perf_counter()
     studies.fig2(args.noise, runs=args.runs, iterations=args.iterations, seed=args.seed,
                  out=args.out, methods=args.methods, resume=args.resume,

@@ -1,6 +1,6 @@
 """Fig. 3 of the paper: mountain car, APRIL vs IRL vs CMA-ES.
 
-    python benchmarks/fig3_mountain_car.py [--runs 101] [--iterations 40] [--seed 0]
+    python benchmarks/paper/fig3_mountain_car.py [--runs 101] [--iterations 40] [--seed 0]
         [--out results/fig3] [--methods april irl irl-goal cmaes] [--budget 200] [--resume]
 
 Writes ``OUT/results.csv`` (``method,setting,run,iteration,value``: setting
@@ -12,14 +12,10 @@ prints mean ± standard error (median; success rate = reached the top) at 5,
 """
 
 import argparse
-import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from april_jax.studies import paper as studies  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
+from april_jax import use_compile_cache
+from april_jax.studies import paper as studies
 
 
 def main(argv=None):
@@ -27,7 +23,7 @@ def main(argv=None):
     studies.add_study_arguments(ap, "results/fig3")
     args = ap.parse_args(argv)
     studies.check_study_arguments(ap, args)
-    _compile_cache()
+    use_compile_cache()
     t0 = time.perf_counter()
     studies.fig3(runs=args.runs, iterations=args.iterations, seed=args.seed, out=args.out,
                  methods=args.methods, resume=args.resume,

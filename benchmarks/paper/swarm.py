@@ -1,6 +1,6 @@
 """The swarm study: APRIL learns a collective behaviour of brax robots from preferences.
 
-    python benchmarks/swarm.py [--runs 21] [--iterations 40] [--target all]
+    python benchmarks/paper/swarm.py [--runs 21] [--iterations 40] [--target all]
         [--seed 0] [--out results/swarm] [--methods april cmaes irl]
         [--robots 8] [--budget 200] [--sigma0 S] [--capacity 256] [--devices N] [--resume]
         [--no-gif]
@@ -19,7 +19,7 @@ throughput (robot-steps/s), the wall time of one APRIL iteration, the
 per-method wall times and a table at 5 … 40 queries.
 
 The runs are split over ``--devices`` host devices (default: one per CPU core,
-set through ``XLA_FLAGS`` before JAX starts); an odd ``--runs`` is padded with
+:func:`april_jax.use_host_devices`, before JAX starts); an odd ``--runs`` is padded with
 one extra run whose results are dropped.
 """
 
@@ -28,17 +28,13 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _devices import set_host_devices  # noqa: E402  (before JAX starts)
-
-set_host_devices(sys.argv[1:])
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from april_jax.studies import paper as studies  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
+from april_jax import use_compile_cache, use_host_devices
+from april_jax.studies import paper as studies
 
 
-def main(argv=None):
+def main(argv=None, *, host_devices: bool = False):
+    """The study; ``host_devices``: first ask for ``--devices`` host devices
+    (the command line does; JAX must not have started yet)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=21)
     ap.add_argument("--iterations", type=int, default=40)
@@ -68,7 +64,9 @@ def main(argv=None):
         ap.error(f"--seed must be an integer >= 0, got {args.seed}")
     if args.sigma0 is not None and not 0 < args.sigma0 < float("inf"):
         ap.error(f"--sigma0 must be a finite number > 0, got {args.sigma0}")
-    _compile_cache()
+    if host_devices:
+        use_host_devices(args.devices)
+    use_compile_cache()
     targets = ("aggregation", "dispersion") if args.target == "all" else (args.target,)
     t0 = time.perf_counter()
     studies.swarm(targets, runs=args.runs, iterations=args.iterations, seed=args.seed,
@@ -80,4 +78,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:], host_devices=True)

@@ -1,4 +1,4 @@
-"""AEUS pair problems recorded from real runs, for ``benchmarks/throughput_ranksvm.py``.
+"""AEUS pair problems recorded from real runs, for ``benchmarks/speed/throughput_ranksvm.py``.
 
 A *case* is what one AEUS call hands the RankSVM solver: an archive (its
 constraint rows, mask and own dual solution ``alpha``, as the loop keeps them),
@@ -16,7 +16,7 @@ Sources:
   out K times and mapped to behaviour vectors against the archive's clusters
   (private clusters included), exactly as the loop's fitness does; equal
   vectors are solved once (the loop's ``aeus_dedup``).
-* ``fig1``: the artificial study of Fig. 1 (``benchmarks/fig1_artificial.py``,
+* ``fig1``: the artificial study of Fig. 1 (:mod:`april_jax.studies.fig1`,
   AEUS, pool on the L1 sphere), rankings snapshotted after chosen iterations;
   the candidates are a random subset of the pool points not yet queried.
 
@@ -24,27 +24,23 @@ Sources:
 run is indexed here with ``jax.tree.map`` (``Archive.best_theta`` and
 ``Ranking.rows`` read one run).
 
-``benchmarks/data/pair_cases.npz`` holds the default set (``record()``: 3 runs x
+``benchmarks/speed/data/pair_cases.npz`` holds the default set (``record()``: 3 runs x
 30 queries on each env, snapshots after 5, 10, 20 and 30; Fig. 1 at d = 20 and
 100 after up to 60 comparisons; seed 0), recorded once so that the benchmark
 does not spend minutes re-running APRIL; it is data, not a claim, and re-recording
 it (the envs or the loop changed) is one command:
 
-    python benchmarks/pair_cases.py --out benchmarks/data/pair_cases.npz   # about 7 minutes on 2 cores
-    python benchmarks/pair_cases.py --quick --out /tmp/pair_cases.npz      # a small set
+    python benchmarks/speed/pair_cases.py --out benchmarks/speed/data/pair_cases.npz   # about 7 minutes on 2 cores
+    python benchmarks/speed/pair_cases.py --quick --out /tmp/pair_cases.npz      # a small set
 """
 
 from __future__ import annotations
 
 import argparse
-import os
-import sys
 import time
 from typing import NamedTuple
 
 import numpy as np
-
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 class PairCase(NamedTuple):
@@ -78,10 +74,10 @@ def record_april(env_name: str, runs: int, iterations: int, snapshots, seed: int
     import jax.numpy as jnp
 
     import envs
-    from april_jax.driver import drive
-    from april_jax.methods.loop import APRILMethod
     from april_jax.core.policy import MLPPolicy
     from april_jax.core.rollout import rollout_jit
+    from april_jax.driver import drive
+    from april_jax.methods.loop import APRILMethod
 
     env, params = envs.make(env_name)
     policy = MLPPolicy.for_env(env)
@@ -137,8 +133,7 @@ def record_fig1(dim: int, runs: int, iterations: int, snapshots, candidates: int
     """Cases from the Fig. 1 study's AEUS runs at dimension ``dim`` (pool on the L1 sphere)."""
     import jax
 
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    import fig1_artificial as fig1
+    from april_jax.studies import fig1
 
     snapshots = sorted({int(q) for q in snapshots if 1 <= q <= iterations})
     keys = jax.random.split(jax.random.key(seed), runs)
@@ -183,13 +178,15 @@ def record(quick: bool = False, seed: int = 0, log=print) -> list[PairCase]:
 
 
 def save(path: str, cases: list[PairCase]) -> None:
+    """Write ``cases`` to ``path`` (a compressed ``.npz``), atomically."""
     arrays = {}
     for i, c in enumerate(cases):
         for field in PairCase._fields:
             arrays[f"{i}/{field}"] = np.asarray(getattr(c, field))
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, n=len(cases), **arrays)
-    os.replace(tmp, path)
+    from april_jax.studies.report import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, n=len(cases), **arrays)
 
 
 def load(path: str) -> list[PairCase]:

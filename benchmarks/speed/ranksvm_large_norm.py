@@ -1,18 +1,19 @@
 """RankSVM on rows of large norm (N(0, 9) entries), against cvxpy, float32 and float64.
 
-    python benchmarks/ranksvm_large_norm.py [--seeds 3]
+    python benchmarks/speed/ranksvm_large_norm.py [--seeds 3]
 
 Issue 17's grid (t = 3–60 rows, D = 30–400 dimensions) plus two problems with
 many more rows than dimensions. Each problem is solved by ``ranksvm.solve``
 (default ``SolverConfig``: FISTA, then the exact active-set finish, then, on a
 problem still unconverged, the D-space fallback) in float32 and, with
-``jax_enable_x64``, in float64, and by cvxpy (Clarabel, float64) for F*. Printed per (t, D): solves that report ``converged`` out of the seeds, the
+``jax_enable_x64``, in float64, and by cvxpy (Clarabel, float64) for F*. Printed per
+(t, D): solves that report ``converged`` out of the seeds, the
 largest relative objective error |F − F*| / F* among all solves and among the
 converged ones, and whether any ``converged`` solve is off by more than the
 tolerance (it must never be: the record is honest either way).
 
 Then, for contrast, the cold behaviour-like problems of
-``benchmarks/throughput_ranksvm.py`` (t = 40, D = 200, ``--cold`` of them):
+``benchmarks/speed/throughput_ranksvm.py`` (t = 40, D = 200, ``--cold`` of them):
 how many FISTA alone (``finish_rounds=0, fallback_steps=0``), FISTA with the
 finish (``fallback_steps=0``) and the default converge, and whether the three
 give identical solutions — when FISTA converges on every problem neither the
@@ -21,16 +22,13 @@ existed stands.
 """
 
 import argparse
-import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-from april_jax.ranking import ranksvm  # noqa: E402
+from april_jax.ranking import ranksvm
 
 C = 100.0
 GRID = [(3, 30), (10, 30), (30, 30), (60, 30), (30, 100), (60, 100), (30, 400), (60, 400),
@@ -86,8 +84,7 @@ def main(argv=None) -> int:
 
 
 def cold_problems(n: int) -> None:
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    import throughput_ranksvm
+    import throughput_ranksvm  # beside this script (run as a script, its folder is importable)
     diffs = jnp.asarray(throughput_ranksvm.make_problems(np.random.default_rng(0), n, 40, 200, 41))
     mask = jnp.ones(diffs.shape[:2], bool)
     configs = {

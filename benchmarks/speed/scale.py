@@ -1,6 +1,6 @@
 """Scale: the cancer study on 2 host devices against 1, and the Fig. 2 study's peak memory.
 
-    XLA_FLAGS=--xla_force_host_platform_device_count=2 python benchmarks/scale.py
+    XLA_FLAGS=--xla_force_host_platform_device_count=2 python benchmarks/speed/scale.py
         [--runs 101] [--iterations 10] [--part speedup memory]
 
 ``speedup``: APRIL on cancer (σ = 0, the loop's defaults), ``--runs`` runs ×
@@ -10,7 +10,7 @@ this process on the same work. The first step of each includes its compile
 and is reported apart; the ratio is of the remaining steps' wall time. The
 two results must agree (same decisions; values to float32 rounding).
 
-``memory``: the full Fig. 2 study (``benchmarks/fig2_cancer.py``, every
+``memory``: the full Fig. 2 study (``benchmarks/paper/fig2_cancer.py``, every
 method at every noise level, ``--runs`` runs × 40 queries) in a child
 process on the same devices; prints its peak resident memory (ru_maxrss of
 the child) and wall time.
@@ -24,15 +24,12 @@ import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.studies import paper as studies  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
-from april_jax.driver import drive  # noqa: E402
+import envs
+from april_jax.driver import drive, use_compile_cache
+from april_jax.studies import paper as studies
 
 
 def speedup(runs: int, iterations: int) -> None:
@@ -82,7 +79,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.runs < 1 or args.iterations < 2:
         ap.error("--runs must be >= 1 and --iterations >= 2")
-    _compile_cache()
+    use_compile_cache()
     print(f"scale: {jax.local_device_count()} local device(s), load average "
           f"{os.getloadavg()[0]:.2f}", flush=True)
     if "speedup" in args.part:

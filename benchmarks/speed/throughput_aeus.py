@@ -1,6 +1,6 @@
 """AEUS throughput: ``april_jax.ranking.criteria.aeus`` against NumPy + cvxpy on the same work.
 
-Work (SPEC §3, the paper's Eq. (ct)): score P candidate policies, K trajectories
+Work (docs/design.md §3, the paper's Eq. (ct)): score P candidate policies, K trajectories
 each, against an archive of N = ``--constraints`` + 1 demonstrations::
 
     AEUS = mean_k  ⟨w+_k, u_k⟩ / F(w+_k)  +  ⟨w−_k, u_best⟩ / F(w−_k)
@@ -46,8 +46,8 @@ of the per-trajectory brackets. Other processes on the machine are not
 controlled; the load average is printed. The last lines are a markdown table
 for the README.
 
-    python benchmarks/throughput_aeus.py                     # about a minute on 2 cores
-    python benchmarks/throughput_aeus.py --quick             # 64 candidates, cvxpy on 8, no sharding
+    python benchmarks/speed/throughput_aeus.py                     # about a minute on 2 cores
+    python benchmarks/speed/throughput_aeus.py --quick             # 64 candidates, cvxpy on 8, no sharding
 """
 
 from __future__ import annotations
@@ -206,8 +206,7 @@ def ours_aeus_queue(ranking, candidates):
     """The same criterion on ``ranksvm.solve_pairs`` (work queue over all P·K rows)."""
     import jax.numpy as jnp
 
-    from april_jax.ranking import criteria
-    from april_jax.ranking import ranksvm
+    from april_jax.ranking import criteria, ranksvm
 
     P, K, dim = candidates.shape
     u_best = ranking.best_vector(dim)

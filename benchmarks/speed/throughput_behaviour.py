@@ -1,6 +1,6 @@
 """Throughput of the ε-means leader pass: sequential ``lax.scan`` vs the fast path.
 
-SPEC §2 "Speed": on mountain car the sequential 1000-step leader pass was 81 %
+docs/design.md §2 "Speed": on mountain car the sequential 1000-step leader pass was 81 %
 of an APRIL iteration. This script times both implementations of
 ``april_jax.core.behaviour.behaviour_batch`` on the two paper shapes, each against
 an archive of at least 25 shared centres built the way the loop builds it
@@ -20,7 +20,7 @@ calls of the compiled function, each ended by ``block_until_ready``, the two
 methods' calls interleaved so that both see the same machine load. The two methods are checked to agree exactly before
 anything is timed.
 
-Run:  python benchmarks/throughput_behaviour.py [--repeats 20] [--seed 0]
+Run:  python benchmarks/speed/throughput_behaviour.py [--repeats 20] [--seed 0]
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """Speed of the APRIL loop, and what its AEUS settings buy.
 
-    python benchmarks/throughput_loop.py [--env cancer] [--runs 11] [--queries 30]
+    python benchmarks/speed/throughput_loop.py [--env cancer] [--runs 11] [--queries 30]
 
-1. Runs APRIL (SPEC defaults) for ``--queries`` iterations on ``--runs`` runs
+1. Runs APRIL (the defaults, docs/design.md) for ``--queries`` iterations on ``--runs`` runs
    and prints the wall time of the first step (compile included) and of the
    later steps (mean, and of the last five: they grow with the archive).
 2. On the final archives, times one self-training generation's criterion
@@ -17,21 +17,16 @@
 """
 
 import argparse
-import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.ranking import ranksvm  # noqa: E402
-from april_jax.driver import drive  # noqa: E402
-from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
+import envs
+from april_jax.core.policy import MLPPolicy
+from april_jax.driver import drive
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.ranking import ranksvm
 
 
 def main(argv=None):

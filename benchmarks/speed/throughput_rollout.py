@@ -26,8 +26,8 @@ Then the same april-jax rollout sharded over two host devices (a child process
 with ``XLA_FLAGS=--xla_force_host_platform_device_count=2``), and the cancer
 figure (397-parameter net, 11 trajectories per policy, 12 months).
 
-    python benchmarks/throughput_rollout.py            # full table
-    python benchmarks/throughput_rollout.py --policies 200 --steps 200   # quick
+    python benchmarks/speed/throughput_rollout.py            # full table
+    python benchmarks/speed/throughput_rollout.py --policies 200 --steps 200   # quick
 """
 
 from __future__ import annotations
@@ -113,9 +113,9 @@ def _cancer(P, K, repeats, devices=1):
 
 
 def _gymnax(thetas, T, repeats, raw):
+    import gymnax
     import jax
     import jax.numpy as jnp
-    import gymnax
 
     import envs
     from april_jax.core.policy import MLPPolicy
@@ -222,7 +222,7 @@ def _numpy_scalar(thetas, T):
         start = steps
         x, v = -0.5, 0.0
         sm = []
-        for t in range(T):
+        for _ in range(T):
             xi, vi = 2 * (x + 1.2) / 1.7 - 1, v / 0.07
             h = np.tanh(b1[p] + xi * w1[p, 0] + vi * w1[p, 1])
             o = math.tanh(float(h @ w2[p]) + float(b2[p]))
@@ -336,9 +336,11 @@ def main():
     if child:
         mc = work / child["mc"][1]
         print(f"| april-jax rollout, batch sharded over {child['devices']} host devices "
-              f"| {child['mc'][0]:.2f} | {mc / 1e6:.3g} M | {ours / mc:.3g}× (= {mc / ours:.2f}× faster than 1 device) |")
+              f"| {child['mc'][0]:.2f} | {mc / 1e6:.3g} M | {ours / mc:.3g}× "
+              f"(= {mc / ours:.2f}× faster than 1 device) |")
     print()
-    print(f"| cancer rollout ({P} policies x 11 trajectories x 12 months, 397-parameter net) | compile (s) | steps/s | trajectories/s |")
+    print(f"| cancer rollout ({P} policies x 11 trajectories x 12 months, 397-parameter net) "
+          "| compile (s) | steps/s | trajectories/s |")
     print("|---|---:|---:|---:|")
     print(f"| april-jax, 1 device | {cc:.2f} | {cancer_work / cr / 1e6:.3g} M | {P * 11 / cr / 1e3:.3g} k |")
     if child:

@@ -1,11 +1,11 @@
-"""Ablations of APRIL's defaults (SPEC §4, §6) on mountain car and cancer (σ = 0).
+"""Ablations of APRIL's defaults (docs/design.md §4, §6) on mountain car and cancer (σ = 0).
 
-    python benchmarks/ablations.py [--runs 21] [--iterations 40] [--seed 0]
+    python benchmarks/studies/ablations.py [--runs 21] [--iterations 40] [--seed 0]
         [--envs mountain_car cancer] [--variants default budget1000 ...] [--out results/ablations]
 
 Each variant changes one default of APRIL (or is a one-bit baseline):
 
-    default      SPEC §4: (1+λ)-ES, λ = 10, budget 200, σ0 = 0.5, 1 restart chain,
+    default      docs/design.md §4: (1+λ)-ES, λ = 10, budget 200, σ0 = 0.5, 1 restart chain,
                  ties accepted; AEUS; ε = 0.5
     budget1000   self-training budget 1000
     eps0.25      ε = 0.25 (finer sensorimotor clusters)
@@ -16,7 +16,7 @@ Each variant changes one default of APRIL (or is a one-bit baseline):
     k1           K = 1 trajectory per self-training candidate (same as the default
                  on the deterministic mountain car, so run on cancer only)
     terminal     behaviour normalised over the horizon, the steps after death or
-                 the goal in one reserved cluster (SPEC §5's death-handling ablation)
+                 the goal in one reserved cluster (docs/design.md §5's death-handling ablation)
     reeval       self-training for a noisy criterion: each generation re-evaluates
                  the parents with the offspring, all on common trajectory keys
     cmaes-selftrain  CMA-ES instead of the (1+λ)-ES as the self-training optimiser
@@ -32,21 +32,17 @@ and each variant's wall time.
 
 import argparse
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
 
-import jax  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.studies import report  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
-from april_jax.driver import drive  # noqa: E402
-from april_jax.core.es import ESConfig  # noqa: E402
-from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
-from april_jax.studies.paper import SUCCESS  # noqa: E402
+import envs
+from april_jax.core.es import ESConfig
+from april_jax.core.policy import MLPPolicy
+from april_jax.driver import drive, use_compile_cache
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.studies import report
+from april_jax.studies.paper import success_threshold
 
 VARIANTS = {
     "default": ("APRIL (default)", APRILConfig()),
@@ -72,7 +68,7 @@ def method_for(variant, env, iterations):
     label, cfg = VARIANTS[variant]
     policy = MLPPolicy.for_env(env)
     if variant == "onebit":
-        from april_jax.methods.cmaes import OneBitMethod
+        from april_jax.methods.onebit import OneBitMethod
         return label, OneBitMethod.for_env(env, policy)
     if variant == "cmaes":
         from april_jax.methods.cmaes import CMAESMethod
@@ -92,7 +88,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.runs < 1 or args.iterations < 1:
         ap.error("--runs and --iterations must be integers >= 1")
-    _compile_cache()
+    use_compile_cache()
     curves = []
     t_all = time.perf_counter()
     for name in args.envs:
@@ -110,7 +106,7 @@ def main(argv=None):
                   f"{time.perf_counter() - t0:.1f} s", flush=True)
             row.append(report.Curve(label, setting, res.value, res.extras))
         extra = "survival" if name == "cancer" else None
-        print(report.summary_table(row, SUCCESS[name], extra=extra), flush=True)
+        print(report.summary_table(row, success_threshold(env), extra=extra), flush=True)
         curves += row
         report.write_csv(os.path.join(args.out, "results.csv"), curves)
     print(f"ablations: wrote {os.path.join(args.out, 'results.csv')}; total "

@@ -1,6 +1,6 @@
 """Which brax pipeline and episode length make a brax task feasible on a CPU.
 
-    python benchmarks/brax_backends.py [--env inverted_pendulum] [--backends spring positional generalized]
+    python benchmarks/studies/brax_backends.py [--env inverted_pendulum] [--backends spring positional generalized]
         [--episode-length 200] [--candidates 22] [--trajectories 11]
 
 Rolls out ``--candidates`` random policies × ``--trajectories`` trajectories (a
@@ -13,17 +13,14 @@ their returns do too).
 
 import argparse
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
-from april_jax.core.rollout import rollout  # noqa: E402
+import envs
+from april_jax.core.policy import MLPPolicy
+from april_jax.core.rollout import rollout
 
 
 def main(argv=None):

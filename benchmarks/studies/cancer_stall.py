@@ -1,6 +1,6 @@
 """Why APRIL stalls on cancer: what it proposes after the cure, what it is shown, what w says.
 
-    python benchmarks/cancer_stall.py [--runs 21] [--iterations 40] [--seed 0]
+    python benchmarks/studies/cancer_stall.py [--runs 21] [--iterations 40] [--seed 0]
         [--trajectory treatment|until_death] [--preference final_sum|survival]
         [--sigma0 S] [--json OUT.json]
 
@@ -18,7 +18,7 @@ it prints:
 2. whether a no-dose-after-cure trajectory was ever shown, and what the
    expert answered (and the best's final M + W at that time);
 3. what the learned utility w (the archive's RankSVM solution) says: the
-   trajectory of the SPEC's optimum (full dose until cured, then none, the
+   trajectory of the design's optimum (full dose until cured, then none, the
    dynamics only, no net) is mapped onto the run's clusters, and ⟨w, u⟩ is
    compared for it and for the best demonstration; the clusters that
    separate the two are listed with their weights and centres in physical
@@ -30,21 +30,17 @@ The same summary for the runs that reach M + W < 0.1 is printed beside it.
 
 import argparse
 import json
-import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.core.es import ESConfig  # noqa: E402
-from april_jax.core.evaluate import evaluate  # noqa: E402
-from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
-from april_jax.studies.report import write_text_atomic  # noqa: E402
+import envs
+from april_jax.core.es import ESConfig
+from april_jax.core.evaluate import evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.studies.report import write_text_atomic
 
 NO_DOSE = 0.1
 """A dose below this counts as none."""
@@ -71,7 +67,7 @@ def after_cure(traj: np.ndarray) -> tuple[int | None, float | None, bool]:
 
 
 def optimum_trajectory(env, params) -> np.ndarray:
-    """The SPEC's near-optimal treatment (full dose while M > 0, then none),
+    """The near-optimal treatment (docs/design.md §5) (full dose while M > 0, then none),
     σ = 0, as the (T, 3) scaled sensorimotor vectors the learner would see."""
     res = env.reset(jax.random.key(0), params)
     rows = []

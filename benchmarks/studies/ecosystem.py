@@ -1,10 +1,10 @@
 """APRIL on the JAX ecosystem's environments: gymnax and brax tasks (issue 19).
 
-    python benchmarks/ecosystem.py [--tasks gymnax:CartPole-v1 ...] [--runs 21]
+    python benchmarks/studies/ecosystem.py [--tasks gymnax:CartPole-v1 ...] [--runs 21]
         [--iterations 40] [--seed 0] [--out results/ecosystem] [--methods april cmaes]
         [--budget 200] [--resume] [--no-progress] [--spec-eps-only] [--docs docs/ecosystem.md]
-    python benchmarks/ecosystem.py --clusters [--tasks ...]
-    python benchmarks/ecosystem.py --update-docs docs/ecosystem.md [--out results/ecosystem]
+    python benchmarks/studies/ecosystem.py --clusters [--tasks ...]
+    python benchmarks/studies/ecosystem.py --update-docs docs/ecosystem.md [--out results/ecosystem]
 
 Every task (default :data:`TASKS`: four gymnax tasks and one brax task) gets
 APRIL and CMA-ES (``--methods``) for ``--runs`` independent runs of
@@ -47,12 +47,13 @@ import shutil
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from april_jax import use_compile_cache
+from april_jax.studies import report, tables
 
-from april_jax.studies import report  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+"""The repository root: a page block's results folder is relative to it."""
 
 TASKS = ("gymnax:CartPole-v1", "gymnax:Acrobot-v1", "gymnax:Pendulum-v1",
          "gymnax:MountainCarContinuous-v0", "brax:inverted_pendulum")
@@ -65,14 +66,14 @@ QUERIES = (10, 20, 40)
 """The page's columns."""
 
 TASK_EPS = {"gymnax:Acrobot-v1": 1.0}
-"""Tasks whose sensorimotor vectors SPEC §2's ε = 0.5 cuts into more clusters
+"""Tasks whose sensorimotor vectors the default ε = 0.5 (docs/design.md §2) cuts into more clusters
 than the buffer holds, and the ε APRIL also runs with there (label
 :func:`eps_label`). Chosen before this study from a diagnostic, not from its
 returns: at ε = 0.5 the trajectories of 41 random policies (an archive's worth)
 already make 133 clusters on Acrobot-v1 (7 coordinates), past the 128 of the
 buffer, and an 11-run study overflowed it in every run; at ε = 1.0 they make
 44, a third of it (CartPole-v1: 11 at 0.5; Pendulum-v1: 118 at 0.5, and no run
-overflowed). ``benchmarks/ecosystem.py --clusters`` prints these counts."""
+overflowed). ``benchmarks/studies/ecosystem.py --clusters`` prints these counts."""
 
 
 def eps_label(eps: float) -> str:
@@ -134,8 +135,8 @@ def run_task(task: str, args) -> tuple[list[report.Curve], dict]:
     import jax
 
     import envs
-    from april_jax.studies import paper as studies
     from april_jax.driver import drive
+    from april_jax.studies import paper as studies
 
     env, params = envs.make(task)
     curves, wall = [], {}
@@ -174,7 +175,7 @@ def run_task(task: str, args) -> tuple[list[report.Curve], dict]:
 
 def cluster_counts(task: str, eps_values=(0.5, 0.75, 1.0, 1.5), policies: int = 41,
                    seed: int = 0) -> dict:
-    """The number of ε-means clusters (the leader rule of SPEC §2, written out
+    """The number of ε-means clusters (the leader rule of docs/design.md §2, written out
     here in NumPy) that ``policies`` random policies θ ~ N(0, I), one trajectory
     each, make at each ε: the diagnostic behind :data:`TASK_EPS`."""
     import jax
@@ -351,7 +352,7 @@ def targets_table(curves: list[report.Curve], queries=QUERIES) -> str:
                         f"{n})." if n >= 5 or wins >= 4 or n - wins > 1 else
                         f"**not decided** (APRIL higher on {wins} of the {n} tasks measured)."))
         if any(TASK_EPS.get(t) is not None and (eps_label(TASK_EPS[t]), t) in by for t in tasks):
-            lines[-1] = lines[-1][:-2] + (f", with each task's ε of `TASK_EPS`; with SPEC's "
+            lines[-1] = lines[-1][:-2] + (f", with each task's ε of `TASK_EPS`; with the default "
                                           f"ε = 0.5 everywhere on {spec_wins} of {n}).")
         lines += ["", "| task | " + " | ".join(f"APRIL / CMA-ES at {t}" for t in queries)
                   + " | APRIL higher at each |", "|---|" + "---|" * (len(queries) + 1)] + rows
@@ -385,17 +386,15 @@ def health_lines(path: str, tasks=None) -> str:
 def update_page(page: str, out: str) -> list[str]:
     """Regenerate the page's ``ecosystem-results`` / ``ecosystem-targets`` blocks
     (``<!-- begin: NAME | RESULTS_FOLDER -->``, the markers of
-    ``benchmarks/tables.py``) from the folder's results.csv and wall.csv, and copy
+    :mod:`april_jax.studies.tables`) from the folder's results.csv and wall.csv, and copy
     the figures beside the page. Returns the names of the blocks rewritten."""
-    import tables
-
     with open(page, encoding="utf-8") as f:
         text = f.read()
     pieces, pos, changed = [], 0, []
     for b in tables.blocks(text):
         if b.name not in ("ecosystem-results", "ecosystem-targets"):
             continue
-        folder = os.path.join(tables.ROOT, shlex.split(b.args)[0]) if not os.path.isabs(
+        folder = os.path.join(ROOT, shlex.split(b.args)[0]) if not os.path.isabs(
             shlex.split(b.args)[0]) else shlex.split(b.args)[0]
         path = os.path.join(folder, "results.csv")
         if not os.path.exists(path):
@@ -425,8 +424,6 @@ def update_page(page: str, out: str) -> list[str]:
 
 
 def main(argv=None):
-    from april_jax.studies import paper as studies
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tasks", nargs="+", default=list(TASKS))
     ap.add_argument("--runs", type=int, default=21)
@@ -467,9 +464,7 @@ def main(argv=None):
             print(f"{task}: 41 random policies make " + ", ".join(
                 f"{n} clusters at eps {e:g}" for e, n in counts.items()))
         return 0
-    from april_jax.cli.main import _compile_cache
-
-    _compile_cache()
+    use_compile_cache()
     path = os.path.join(args.out, "results.csv")
     curves = report.read_csv(path) if (args.resume and os.path.exists(path)) else []
     read_health(os.path.join(args.out, "results_health.csv"), curves)
@@ -484,7 +479,7 @@ def main(argv=None):
         if plot_task(fig, task, new, solved_of(task)):
             print(f"wrote {fig}")
         print(results_table(new, read_wall(os.path.join(args.out, "wall.csv"))))
-        studies._print_health(new[1:])
+        report.print_health(new[1:])
     print(targets_table(curves))
     print(f"wrote {path}; ecosystem: total wall time {time.perf_counter() - t_all:.1f} s")
     if args.docs:

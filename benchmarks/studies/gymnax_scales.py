@@ -1,9 +1,9 @@
 """The fixed scales of gymnax's infinite observation bounds (envs/gymnax_scales.json),
 and of brax's observations (envs/brax_scales.json).
 
-    python benchmarks/gymnax_scales.py [CartPole-v1 ...] [--policies 1000] [--seed 0]
+    python benchmarks/studies/gymnax_scales.py [CartPole-v1 ...] [--policies 1000] [--seed 0]
         [--quantile 0.99] [--out envs/gymnax_scales.json]
-    python benchmarks/gymnax_scales.py --brax inverted_pendulum [--backend spring]
+    python benchmarks/studies/gymnax_scales.py --brax inverted_pendulum [--backend spring]
         [--episode-length 100] [--out envs/brax_scales.json]
 
 Where an observation bound is infinite, ``envs.from_gymnax`` divides that
@@ -12,7 +12,8 @@ it rolls out ``--policies`` random policies θ ~ N(0, I) of the env's default
 network (the policies APRIL starts from; the infinite coordinates provisionally
 divided by 1) for one episode each, and takes the ``--quantile`` of |obs| over
 every valid step of every policy, rounded up to two significant digits. With no
-ids it does gymnax's classic-control ids that have an infinite bound. The file is written atomically; the entries of other ids are kept.
+ids it does gymnax's classic-control ids that have an infinite bound. The file is written
+atomically; the entries of other ids are kept.
 
 ``--brax NAME ...`` does the same for brax envs, whose every observation
 coordinate is unbounded (every coordinate gets a scale).
@@ -21,16 +22,12 @@ coordinate is unbounded (every coordinate gets a scale).
 import argparse
 import math
 import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from envs import gymnax_adapter as ga  # noqa: E402
-
+import envs
+from envs import gymnax_adapter as ga
 
 CLASSIC = ("CartPole-v1", "Acrobot-v1", "Pendulum-v1", "MountainCar-v0",
            "MountainCarContinuous-v0")
@@ -59,7 +56,6 @@ def infinite_coordinates(env_id: str) -> list[int]:
 
 def scales(env_id: str, policies: int, seed: int, quantile: float) -> dict:
     from april_jax.core.policy import MLPPolicy
-    from april_jax.core.rollout import rollout
 
     coords = infinite_coordinates(env_id)
     genv, gparams = ga._gymnax().make(env_id)
@@ -84,7 +80,7 @@ def scales(env_id: str, policies: int, seed: int, quantile: float) -> dict:
             "quantile": quantile, "steps": int(obs.shape[0]),
             "max_abs": [float(np.max(np.abs(obs[:, i]))) if i in coords else None
                         for i in range(dim)],
-            "script": "benchmarks/gymnax_scales.py"}
+            "script": "benchmarks/studies/gymnax_scales.py"}
 
 
 def brax_scales(name: str, backend: str, episode_length: int, policies: int, seed: int,
@@ -104,7 +100,7 @@ def brax_scales(name: str, backend: str, episode_length: int, policies: int, see
             "policies": policies, "seed": seed, "quantile": quantile,
             "steps": int(obs.shape[0]), "backend": backend, "episode_length": episode_length,
             "max_abs": [float(np.max(np.abs(obs[:, i]))) for i in range(dim)],
-            "script": "benchmarks/gymnax_scales.py --brax"}
+            "script": "benchmarks/studies/gymnax_scales.py --brax"}
 
 
 def _observations(env, policy, thetas, key, params) -> np.ndarray:

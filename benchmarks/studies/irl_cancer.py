@@ -1,6 +1,6 @@
 """Why IRL is not optimal at its 2nd iteration on cancer: the policy search, or the method?
 
-    python benchmarks/irl_cancer.py [--runs 21] [--iterations 10] [--seed 0]
+    python benchmarks/studies/irl_cancer.py [--runs 21] [--iterations 10] [--seed 0]
         [--variants spec budget2000 ...] [--noise 0] [--json OUT.json]
 
 The projection method (april_jax.methods.irl) asks its policy search for
@@ -20,7 +20,7 @@ mean / median final M + W of the recorded policy, ‖μ_E − μ(θ_i)‖ and th
 
 Variants (all on the whole-treatment trajectory, the paper's expert):
 
-    spec          SPEC §6: APRIL's self-training ES (budget 200, σ0 by dimension)
+    spec          docs/design.md §6: APRIL's self-training ES (budget 200, σ0 by dimension)
     sigma0.5      the same with σ0 = 0.5 (the earlier default)
     budget2000    budget 2000 per iteration
     budget2000x4  budget 2000, 4 chains, σ floor 0.1 (the reference search's shape)
@@ -31,22 +31,18 @@ Variants (all on the whole-treatment trajectory, the paper's expert):
 import argparse
 import dataclasses
 import json
-import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
-from april_jax.core.es import ESConfig  # noqa: E402
-from april_jax.methods.irl import IRLConfig, IRLMethod  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
-from april_jax.studies.report import write_text_atomic  # noqa: E402
+import envs
+from april_jax.core.es import ESConfig
+from april_jax.core.policy import MLPPolicy
+from april_jax.driver import use_compile_cache
+from april_jax.methods.irl import IRLConfig, IRLMethod
+from april_jax.studies.report import write_text_atomic
 
 VARIANTS = {
     "spec": IRLConfig(),
@@ -88,7 +84,7 @@ def main(argv=None):
         ap.error("--runs must be >= 1 and --iterations >= 2")
     if not args.noise >= 0:
         ap.error(f"--noise must be >= 0, got {args.noise}")
-    _compile_cache()
+    use_compile_cache()
     env, params = envs.make("cancer")
     params = dataclasses.replace(params, noise_std=args.noise)
     policy = MLPPolicy.for_env(env)

@@ -1,14 +1,14 @@
 """APRIL with a fallible expert: answers flipped with probability p, Boltzmann, B-Pref.
 
-    python benchmarks/robustness.py [--runs 101] [--iterations 40] [--seed 0]
+    python benchmarks/studies/robustness.py [--runs 101] [--iterations 40] [--seed 0]
         [--flips 0 0.1 0.2] [--betas-cancer 0.1] [--betas-mc 20]
-        [--teachers-cancer SPEC ...] [--teachers-mc SPEC ...]
+        [--teachers-cancer TEACHER ...] [--teachers-mc TEACHER ...]
         [--envs cancer mountain_car] [--best last_winner utility] [--equal skip tie]
         [--budget 200] [--out results/robustness] [--resume]
 
 The emulated expert of each env (cancer at noise σ = 0, mountain car) answers
-through :class:`april_jax.methods.loop.NoisyExpert` (each answer flipped with
-probability p, independently) or :class:`april_jax.methods.loop.BoltzmannExpert`
+through :class:`april_jax.methods.experts.NoisyExpert` (each answer flipped with
+probability p, independently) or :class:`april_jax.methods.experts.BoltzmannExpert`
 (the new demonstration preferred with probability sigmoid(Δs / β), Δs the
 difference of the env's trajectory scores: steps on mountain car, M + W on
 cancer). Same seeds in every setting, so p = 0 is the Fig. 2 / Fig. 3 APRIL
@@ -28,17 +28,15 @@ setting. Checkpoints under ``OUT/checkpoints``; ``--resume`` continues.
 import argparse
 import dataclasses
 import os
-import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import envs  # noqa: E402
-from april_jax.studies import report  # noqa: E402
-from april_jax.studies import paper as studies  # noqa: E402
-from april_jax.cli.main import _compile_cache  # noqa: E402
-from april_jax.methods import experts as teachers  # noqa: E402
-from april_jax.methods.loop import BEST_RULES, EQUAL_RULES, BoltzmannExpert, NoisyExpert  # noqa: E402
+import envs
+from april_jax.driver import use_compile_cache
+from april_jax.methods import experts as teachers
+from april_jax.methods.experts import BoltzmannExpert, NoisyExpert
+from april_jax.methods.loop import BEST_RULES, EQUAL_RULES
+from april_jax.studies import paper as studies
+from april_jax.studies import report
 
 
 def _experts(env, params, flips, betas, specs):
@@ -92,7 +90,7 @@ def main(argv=None):
     for b in args.betas_cancer + args.betas_mc:
         if not b > 0.0:
             ap.error(f"--betas-*: each beta must be > 0, got {b}")
-    _compile_cache()
+    use_compile_cache()
     t_all = time.perf_counter()
     curves, panels = [], []
     for name in args.envs:
@@ -121,7 +119,7 @@ def main(argv=None):
                       flush=True)
                 row.append(c)
         extra = "survival" if name == "cancer" else None
-        print(report.summary_table(row, studies.SUCCESS[name], extra=extra), flush=True)
+        print(report.summary_table(row, studies.success_threshold(env), extra=extra), flush=True)
         curves += row
         title = "cancer, noise σ = 0" if name == "cancer" else "mountain car"
         panels.append((title, row))

@@ -1,6 +1,6 @@
 """Trace APRIL's iterations: what self-training proposes and what the expert says.
 
-    python benchmarks/trace_april.py [--env cancer] [--runs 6] [--iterations 25] [--seed 0]
+    python benchmarks/studies/trace_april.py [--env cancer] [--runs 6] [--iterations 25] [--seed 0]
 
 Per query and run: the demonstrated trajectory's outcome (cancer: alive and
 months lived; mountain car: reached and steps), the expert's answer, the
@@ -11,18 +11,14 @@ end: how often the proposal came from the restart chain and won.
 """
 
 import argparse
-import os
-import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import numpy as np
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.core.evaluate import evaluate  # noqa: E402
-from april_jax.methods.loop import APRILMethod  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
+import envs
+from april_jax.core.evaluate import evaluate
+from april_jax.core.policy import MLPPolicy
+from april_jax.methods.loop import APRILMethod
 
 
 def main(argv=None):

@@ -1,6 +1,6 @@
 """Do the loop's unconverged RankSVM solves change any self-training choice?
 
-    python benchmarks/unconverged.py [--runs 3] [--iterations 40] [--seed 0] [--noise 0.1 0]
+    python benchmarks/studies/unconverged.py [--runs 3] [--iterations 40] [--seed 0] [--noise 0.1 0]
 
 Runs APRIL on cancer (one setting per ``--noise`` value, the env's
 ``noise_std``) twice from the same key:
@@ -17,7 +17,7 @@ More patience does not do it: ``--patience 100000 --max-iter 100000
 unconverged, at float32's floor.
 
 The loop is stepped by hand (``APRILMethod.propose``, the emulated expert,
-``APRILMethod.update``, as benchmarks/trace_april.py does), and per query the
+``APRILMethod.update``, as benchmarks/studies/trace_april.py does), and per query the
 two runs' proposed θ (``Proposal.theta``), ES chain and step sizes, expert
 answer and recorded value (the best demonstration's true performance) are
 compared exactly (bit for bit). Printed per setting: the unconverged AEUS
@@ -29,20 +29,17 @@ choice differs". Exit status 1 when a choice differs.
 
 import argparse
 import dataclasses
-import os
 import sys
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import envs  # noqa: E402
-from april_jax.ranking import criteria  # noqa: E402
-from april_jax.methods.loop import APRILConfig, APRILMethod  # noqa: E402
-from april_jax.core.policy import MLPPolicy  # noqa: E402
+import envs
+from april_jax.core.policy import MLPPolicy
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.ranking import criteria
 
 FIELDS = ("theta", "chain", "sigma", "answer", "value")
 _aeus32 = criteria.aeus
