@@ -41,9 +41,10 @@ from april_jax.methods import irl
 from april_jax.methods import loop
 from april_jax.ranking import ranksvm
 from april_jax.methods import reference
-from april_jax.driver import Results, drive, run
-from april_jax.methods.loop import APRILConfig, APRILMethod, BoltzmannExpert, EmulatedExpert, NoisyExpert
-from april_jax.methods.experts import Equal, Mistake, Myopic, Rational, SimTeacher, Skip
+from april_jax.driver import Results, drive, run, use_compile_cache, use_host_devices
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.methods.experts import (BoltzmannExpert, EmulatedExpert, Equal, Mistake, Myopic,
+                                       NoisyExpert, Rational, SimTeacher, Skip)
 from april_jax.core.policy import BatchWeights, MLPPolicy, MLPWeights
 from april_jax.core.rollout import Trajectory, rollout, rollout_jit
 
@@ -82,4 +83,6 @@ __all__ = [
     "ranksvm",
     "rollout",
     "rollout_jit",
+    "use_compile_cache",
+    "use_host_devices",
 ]

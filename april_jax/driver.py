@@ -33,11 +33,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax._checks import check_positive_int
+from april_jax._checks import check_bool, check_int, check_positive_int
+from april_jax._io import save_npz_atomic
 from april_jax.core.evaluate import Performance
 
 __all__ = ["Progress", "Results", "drive", "init_distributed", "load_checkpoint", "run",
-           "save_checkpoint", "trace_count"]
+           "save_checkpoint", "trace_count", "use_compile_cache", "use_host_devices"]
 
 FORMAT_VERSION = 1
 
@@ -157,7 +158,7 @@ def _flat(tree) -> dict[str, Any]:
 
 def save_checkpoint(path: str, state: Any, curves: dict[str, np.ndarray], points: int,
                     fingerprint: str) -> None:
-    """Write ``state`` and the curves so far to ``path`` atomically (tmp + rename).
+    """Write ``state`` and the curves so far to ``path`` atomically (:mod:`april_jax._io`).
 
     An ``.npz`` of plain arrays (PRNG keys as their key data) read back with
     ``allow_pickle=False``; ``meta:json`` holds the metadata as JSON (format,
@@ -178,13 +179,7 @@ def save_checkpoint(path: str, state: Any, curves: dict[str, np.ndarray], points
         "format": FORMAT_VERSION, "points": int(points), "fingerprint": fingerprint,
         "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "curves": sorted(curves), "leaves": len(arrays)}))
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = f"{path}.tmp{os.getpid()}.npz"
-    with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    save_npz_atomic(path, **arrays)
 
 
 def _check_fingerprint(path: str, fingerprint: str) -> None:
@@ -242,6 +237,46 @@ def _fingerprint(method, params, runs: int, points: int, key) -> str:
     return f"{method!r} params={params!r}{leaves} runs={runs} points={points} key={kd}"
 
 
+_DRIVE_OPTIONS = ("checkpoint", "resume", "progress", "devices", "on_step")
+
+
+def _check_key(key: Any, where: str) -> jax.Array:
+    """``key`` as a PRNG key: an int seed ``>= 0`` becomes ``jax.random.key(seed)``."""
+    if isinstance(key, (int, np.integer)) and not isinstance(key, (bool, np.bool_)):
+        return jax.random.key(check_int("key", key, 0, where))
+    if (_is_key(key) and jnp.shape(key) == ()) or (  # a typed key, or a raw uint32 (2,) one
+            isinstance(key, (jax.Array, np.ndarray)) and key.dtype == np.uint32
+            and key.shape == (2,)):
+        return key
+    raise TypeError(f"{where}: key must be an int seed >= 0 or one PRNG key "
+                    f"(jax.random.key(seed)), got {key!r}")
+
+
+def _check_options(where: str, checkpoint=None, resume=False, progress=None, devices=None,
+                   on_step=None) -> None:
+    """:func:`drive`'s keyword options, checked by ``drive`` and by :func:`run`."""
+    if checkpoint is not None and not isinstance(checkpoint, (str, os.PathLike)):
+        raise TypeError(f"{where}: checkpoint must be a path (str) or None, got {checkpoint!r}")
+    check_bool("resume", resume, where)
+    if progress is not None:
+        check_bool("progress", progress, where)
+    check_int("devices", devices, 1, where, allow_none=True)
+    if on_step is not None and not callable(on_step):
+        raise TypeError(f"{where}: on_step must be callable as on_step(points_done, "
+                        f"performance, state) or None, got {on_step!r}")
+    if resume and not checkpoint:
+        raise ValueError(f"{where}: resume=True needs a checkpoint path")
+
+
+def _check_method(method: Any) -> None:
+    per = getattr(method, "points_per_step", None)
+    if (not all(callable(getattr(method, m, None)) for m in ("init", "step", "__hash__"))
+            or isinstance(per, bool) or not isinstance(per, int) or per < 1):
+        raise TypeError(f"drive: method must be hashable, with init(key, params, runs), "
+                        f"step(state, params) and an int points_per_step >= 1 (e.g. "
+                        f"APRILMethod), got {type(method).__name__}")
+
+
 def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
           checkpoint: str | None = None, resume: bool = False,
           progress: bool | None = None, devices: int | None = None,
@@ -250,9 +285,9 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
 
     Args:
       method: a method (see the module docstring).
-      key: PRNG key of the whole study; each method derives run r's key from
-        it and r alone (``split(key, R)[r]`` or ``fold_in(key, r)``), so a run's
-        result does not depend on R.
+      key: PRNG key of the whole study (or an int seed >= 0); each method
+        derives run r's key from it and r alone (``split(key, R)[r]`` or
+        ``fold_in(key, r)``), so a run's result does not depend on R.
       params: the env's params.
       runs: R ≥ 1.
       points: x-axis points to record (queries, or trajectories for CMA-ES).
@@ -265,11 +300,16 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
         multiple, the batch is padded with extra runs whose results are
         dropped (a run's result does not depend on the batch).
       on_step: ``on_step(points_done, performance_of_step, state)`` after each step.
+
+    Raises:
+      TypeError, ValueError: a bad argument, named, before anything compiles.
     """
+    _check_method(method)
+    key = _check_key(key, "drive")
     check_positive_int("runs", runs, "drive")
     check_positive_int("points", points, "drive")
-    if resume and not checkpoint:
-        raise ValueError("drive: resume=True needs a checkpoint path")
+    _check_options("drive", checkpoint, resume, progress, devices, on_step)
+    checkpoint = os.fspath(checkpoint) if checkpoint is not None else None
     limit = getattr(method, "max_points", None)
     if limit is not None and points > limit:
         raise ValueError(f"drive: points must be <= {limit}, the capacity of "
@@ -411,6 +451,75 @@ def init_distributed(coordinator: str, num_processes: int, process_id: int) -> N
                                process_id=process_id)
 
 
+def use_host_devices(n: int | None = None) -> None:
+    """Ask for ``n`` host (CPU) devices, before JAX's backend starts.
+
+    Sets ``XLA_FLAGS=--xla_force_host_platform_device_count=n`` so that
+    :func:`drive` can split the runs over ``n`` CPU devices. Importing
+    ``april_jax`` (or ``envs``) does not start the backend: call this first,
+    before anything computes. A device count already in ``XLA_FLAGS`` wins
+    (the call then leaves the flags as they are).
+
+    Args:
+      n: the number of host devices, an integer >= 1 (default: one per CPU
+        core, ``os.cpu_count()``).
+
+    Raises:
+      ValueError: ``n`` is not an integer >= 1 or None.
+      RuntimeError: JAX's backend has already started (the count can no
+        longer change).
+    """
+    check_int("n", n, 1, "use_host_devices", allow_none=True)
+    if _backend_started():
+        raise RuntimeError("use_host_devices: JAX's backend has already started (something "
+                           "computed, or asked for jax.devices()); call it first, before "
+                           "anything runs")
+    n = (os.cpu_count() or 1) if n is None else n
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
+def _backend_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # another JAX: cannot tell, assume not
+        return False
+
+
+def use_compile_cache(path: str | os.PathLike | None = None) -> str | None:
+    """Keep compiled programs on disk, so that a second run skips compiling.
+
+    Sets JAX's persistent compilation cache to ``path`` (programs that took at
+    least a second to compile are kept). ``None`` reads ``APRIL_JAX_CACHE``,
+    default ``~/.cache/april_jax/xla``; the value ``off`` (either way) leaves
+    the cache off. The console script and the benchmark scripts call it.
+
+    Args:
+      path: the cache's folder, ``"off"``, or None (the environment's choice).
+
+    Returns:
+      The folder in use, or None when the cache is off.
+
+    Raises:
+      TypeError: ``path`` is not a string, a path or None.
+    """
+    if path is None:
+        path = os.environ.get("APRIL_JAX_CACHE",
+                              os.path.join(os.path.expanduser("~"), ".cache", "april_jax", "xla"))
+    elif isinstance(path, os.PathLike):
+        path = os.fspath(path)
+    if not isinstance(path, str):
+        raise TypeError(f"use_compile_cache: path must be a folder (str or path), 'off' or "
+                        f"None, got {path!r}")
+    if path.lower() == "off":
+        return None
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    return path
+
+
 def _check_state(method, state, runs: int) -> bool:
     """Let the method flag trouble in the first ``runs`` runs (the rest pad the
     batch) after a step (APRIL: a cluster overflow warns); True if it did."""
@@ -426,12 +535,15 @@ def run(env: Any, config: Any = None, key: jax.Array | int = 0, *, runs: int = 1
     Args:
       env: an env following the ``envs`` contract (``envs.make(name)[0]`` or
         your own).
-      config: :class:`april_jax.methods.loop.APRILConfig` (default: SPEC defaults).
-      key: a PRNG key or an int seed.
+      config: :class:`april_jax.methods.loop.APRILConfig`, or None for the
+        defaults.
+      key: a PRNG key (``jax.random.key(seed)``) or an int seed >= 0.
       runs, iterations: R runs × T queries.
       params: the env's params (default ``env.default_params()``).
       policy: the network (default ``MLPPolicy.for_env(env)``).
-      expert: a jittable expert (default the env's emulated expert).
+      expert: a jittable expert (:mod:`april_jax.methods.experts`; default the
+        env's emulated expert); a specification string is read by
+        ``experts.parse(spec, env)``.
       **drive_kwargs: ``checkpoint``, ``resume``, ``progress``, ``devices``,
         ``on_step`` of :func:`drive`.
 
@@ -440,17 +552,37 @@ def run(env: Any, config: Any = None, key: jax.Array | int = 0, *, runs: int = 1
       policy, and the final state (``results.state.archive`` holds every
       run's archive, stacked; ``results.archive(r)`` is run r's alone and
       ``results.best_theta`` the (R, n) best policies).
-    """
-    from april_jax.methods.loop import APRILConfig, APRILMethod
-    from april_jax.core.policy import MLPPolicy
 
+    Raises:
+      TypeError, ValueError: a bad argument, named, before anything compiles
+        (the expert's answer is checked on shapes, ``APRILMethod.init``).
+    """
+    from april_jax.core.policy import MLPPolicy
+    from april_jax.core.rollout import check_env
+    from april_jax.methods.experts import check_expert
+    from april_jax.methods.loop import APRILConfig, APRILMethod
+
+    check_env(env, "run")
+    if config is not None and not isinstance(config, APRILConfig):
+        hint = "; APRILConfig(**config) builds one" if isinstance(config, dict) else ""
+        raise TypeError(f"run: config must be an APRILConfig or None (the defaults), got "
+                        f"{config!r}{hint}")
+    key = _check_key(key, "run")
     check_positive_int("runs", runs, "run")
     check_positive_int("iterations", iterations, "run")
-    if isinstance(key, (int, np.integer)) and not isinstance(key, bool):
-        key = jax.random.key(int(key))
+    if policy is not None and not isinstance(policy, MLPPolicy):
+        raise TypeError(f"run: policy must be an MLPPolicy or None (MLPPolicy.for_env(env)), "
+                        f"got {type(policy).__name__}")
+    if expert is not None:
+        check_expert(expert, "run")
+    unknown = sorted(set(drive_kwargs) - set(_DRIVE_OPTIONS))
+    if unknown:
+        raise TypeError(f"run: unexpected keyword argument(s) {', '.join(unknown)}; the options "
+                        f"passed on to drive are {', '.join(_DRIVE_OPTIONS)}")
+    _check_options("run", **drive_kwargs)
     params = env.default_params() if params is None else params
-    if hasattr(env, "check_params"):
-        env.check_params(params)
-    method = APRILMethod(env=env, policy=policy or MLPPolicy.for_env(env), queries=iterations,
-                         config=config or APRILConfig(), expert=expert)
+    env.check_params(params)
+    method = APRILMethod(env=env, policy=MLPPolicy.for_env(env) if policy is None else policy,
+                         queries=iterations, config=APRILConfig() if config is None else config,
+                         expert=expert)
     return drive(method, key, params, runs, iterations, **drive_kwargs)

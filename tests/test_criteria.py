@@ -114,7 +114,7 @@ def test_queue_method_equals_chunked():
         assert bool(jnp.all(c.converged))
     with pytest.raises(ValueError, match="warm must be one of"):
         criteria.aeus(r, cands, warm="cold")
-    with pytest.raises(ValueError, match="method must be 'chunked' or 'queue'"):
+    with pytest.raises(ValueError, match="method must be one of 'chunked', 'queue'"):
         criteria.aeus(r, cands, method="fast")
 
 

@@ -11,7 +11,8 @@ import april_jax
 from april_jax import driver
 from april_jax.core.es import ESConfig, one_plus_lambda
 from april_jax.core.evaluate import evaluate
-from april_jax.methods.loop import APRILConfig, APRILMethod, EmulatedExpert, NoisyExpert
+from april_jax.methods.experts import EmulatedExpert, NoisyExpert
+from april_jax.methods.loop import APRILConfig, APRILMethod
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout
 from tiny_env import Reach
@@ -292,9 +293,7 @@ def test_runs_split_over_two_devices_give_the_same_results(tmp_path):
     import subprocess
     import sys
 
-    script = f"""
-import sys
-sys.path.insert(0, {os.path.dirname(__file__)!r})
+    script = """
 import jax, numpy as np
 assert jax.local_device_count() == 2, jax.devices()
 import april_jax
@@ -310,7 +309,9 @@ assert two.value.shape == (3, 4) and two.state.archive.ranking.count.shape == (3
 print("ok", one.value[:, -1])
 """
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu")
+               JAX_PLATFORMS="cpu",  # tiny_env beside this file; april_jax is installed
+               PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.abspath(__file__)),
+                                           os.environ.get("PYTHONPATH", "")]))
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
@@ -384,5 +385,5 @@ def test_best_utility_in_the_loop_follows_the_learned_utility():
 
 def test_best_rule_is_validated_and_last_winner_is_the_default():
     assert APRILConfig().best == "last_winner"
-    with pytest.raises(ValueError, match=r"best must be one of \('last_winner', 'utility'\)"):
+    with pytest.raises(ValueError, match="best must be one of 'last_winner', 'utility'"):
         APRILConfig(best="argmax")

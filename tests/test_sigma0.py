@@ -37,5 +37,5 @@ def test_es_with_the_rule_equals_the_es_with_that_number():
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf"), "1"])
 def test_bad_sigma0_names_the_parameter(bad):
-    with pytest.raises(ValueError, match=r"ESConfig: sigma0 must be a finite number > 0 or None"):
+    with pytest.raises((TypeError, ValueError), match=r"ESConfig: sigma0 must be a real number in \(0.0, inf\)"):
         ESConfig(sigma0=bad)

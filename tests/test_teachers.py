@@ -18,8 +18,9 @@ import pytest
 import april_jax
 from april_jax.methods import experts as teachers
 from april_jax.core.es import ESConfig
-from april_jax.methods.loop import (EQUAL, NO, SKIP, YES, APRILConfig, BoltzmannExpert, EmulatedExpert,
-                            NoisyExpert)
+from april_jax.methods.experts import (EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert,
+                                       NoisyExpert)
+from april_jax.methods.loop import APRILConfig
 from tiny_env import Reach, ReachOutcome
 
 

@@ -33,11 +33,12 @@ Everything is a pure function of its inputs and a key: jit- and vmap-able
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
+from april_jax._checks import check_bool, check_int, check_real
 
 __all__ = ["ESConfig", "ESResult", "SIGMA0_REFERENCE", "one_plus_lambda",
            "one_plus_lambda_batch", "scaled_sigma0"]
@@ -50,17 +51,19 @@ parameters, where it was tuned (SPEC §4)."""
 def scaled_sigma0(num_params: int) -> float:
     """The default initial step size for a policy of ``num_params`` parameters.
 
-    ``σ0(n) = 0.5 · n / 37``: 0.5 on mountain car (37 parameters), where it was
-    tuned (SPEC §4), 5.36 on cancer (397), 1.0 on the 8-robot swarm (74). An
-    empirical rule, not a derivation. On cancer (σ = 0, 21 runs × 40 queries,
-    ``benchmarks/ablations.py --variants sigma…``) the mean final M + W at 20
-    / 40 queries fell from 1.55 / 1.43 at σ0 = 0.5 through 0.97 / 0.29 at 1.6
-    and 0.42 / 0.06 at 3 to 0.32 / 0.00 at 5.4 (0.36 / 0.00 at 8): the
-    larger net wants steps about ten times larger, in proportion to its size,
-    and is flat from 3 to 8; on mountain car σ0 = 1.0 was slower early. With
-    a budget of 200 evaluations the 1/5th rule has only about nine
-    generations to adapt σ (0.85⁹ ≈ 0.23), so σ0 sets the scale of the whole
-    search. The study: docs/cancer.md.
+    ``σ0(n) = 0.5 · n / 37``: 0.5 at mountain car's 37 parameters, where it was
+    tuned, and in proportion to the policy's dimension elsewhere. An empirical
+    rule, not a derivation.
+
+    Args:
+      num_params: n, the policy's number of parameters.
+
+    Returns:
+      σ0 as a Python float.
+
+    References:
+      docs/design.md §4; the study behind the rule: docs/cancer.md ("The step
+      size σ0") and docs/deviations.md ("Measurements behind the defaults").
     """
     sigma, n0 = SIGMA0_REFERENCE
     return float(sigma * num_params / n0)
@@ -99,25 +102,18 @@ class ESConfig:
     reevaluate: bool = False
 
     def __post_init__(self):
+        inf = float("inf")
         for name, minimum in (("popsize", 1), ("budget", 1), ("restarts", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < minimum:
-                raise ValueError(f"ESConfig: {name} must be an integer >= {minimum}, got {value!r}")
-        for name in ("sigma0", "init_std"):
-            value = getattr(self, name)
-            if name == "sigma0" and value is None:
-                continue
-            if not isinstance(value, numbers.Real) or not value > 0 or value != value or value == float("inf"):
-                raise ValueError(f"ESConfig: {name} must be a finite number > 0"
-                                 + (" or None (scaled by the dimension)" if name == "sigma0" else "")
-                                 + f", got {value!r}")
-        if not isinstance(self.factor, numbers.Real) or not 0.0 < self.factor < 1.0:
-            raise ValueError(f"ESConfig: factor must be in (0, 1), got {self.factor!r}")
-        if not isinstance(self.sigma_min, numbers.Real) or not 0.0 <= self.sigma_min < float("inf"):
-            raise ValueError(f"ESConfig: sigma_min must be a finite number >= 0, got {self.sigma_min!r}")
+            check_int(name, getattr(self, name), minimum, "ESConfig")
+        check_real("sigma0", self.sigma0, "ESConfig", low=0.0, high=inf, low_open=True,
+                   high_open=True, allow_none=True)
+        check_real("init_std", self.init_std, "ESConfig", low=0.0, high=inf, low_open=True,
+                   high_open=True)
+        check_real("factor", self.factor, "ESConfig", low=0.0, high=1.0, low_open=True,
+                   high_open=True)
+        check_real("sigma_min", self.sigma_min, "ESConfig", low=0.0, high=inf, high_open=True)
         for name in ("accept_ties", "reevaluate"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"ESConfig: {name} must be a bool, got {getattr(self, name)!r}")
+            check_bool(name, getattr(self, name), "ESConfig")
         need = self.chains * (1 + self.popsize + int(self.reevaluate))
         if self.budget < need:
             raise ValueError(

@@ -1,14 +1,27 @@
-"""Simulated teachers: B-Pref's vocabulary (Lee et al., 2021) for APRIL's expert.
+"""Every expert APRIL can ask, and the answers they give.
 
-B-Pref ("SimTeacher") describes a fallible person by six teachers, each reading
-the two trajectories' scores ``s(new)``, ``s(best)`` (the env's trajectory
-score, :func:`april_jax.methods.reference.trajectory_score`, larger is better, in the
-env's own units: steps on mountain car, M + W on cancer):
+An expert is a frozen, hashable (a static jit argument) ``expert(key,
+new_outcome, best_outcome)`` that answers "is the new demonstration better than
+the best so far?" with a bool (``True``: it is) or an int32 answer code
+(:data:`YES`, :data:`NO`, :data:`EQUAL`, :data:`SKIP`); the APRIL loop
+(:mod:`april_jax.methods.loop`) takes either, and :func:`check_answers` says
+what it refuses.
+
+* :class:`EmulatedExpert`: the env's own answer, ``env.prefers(new, best)``
+  (docs/design.md §5);
+* :class:`NoisyExpert`: the emulated answer, flipped with probability ``flip``;
+* :class:`BoltzmannExpert`: "new is better" with probability
+  ``sigmoid((s(new) − s(best)) / beta)``, ``s`` the env's trajectory score.
+
+B-Pref ("SimTeacher", Lee et al., 2021) describes a fallible person by six
+teachers, each reading the two trajectories' scores ``s(new)``, ``s(best)``
+(the env's trajectory score, :func:`april_jax.methods.reference.trajectory_score`,
+larger is better, in the env's own units: steps on mountain car, M + W on cancer):
 
 * :func:`Mistake` ``(eps)``: the right answer, flipped with probability ``eps``
-  (:class:`april_jax.methods.loop.NoisyExpert`);
+  (:class:`NoisyExpert`);
 * :func:`Rational` ``(beta)``: "new is better" with probability
-  ``sigmoid((s(new) − s(best)) / beta)`` (:class:`april_jax.methods.loop.BoltzmannExpert`;
+  ``sigmoid((s(new) − s(best)) / beta)`` (:class:`BoltzmannExpert`;
   ``beta`` is a temperature in score units, B-Pref's β is its inverse);
 * :func:`Equal` ``(threshold)``: "equal" when ``|s(new) − s(best)| < threshold``;
 * :func:`Skip` ``(threshold)``: no answer when both scores are ``≤ threshold``;
@@ -21,29 +34,46 @@ env's own units: steps on mountain car, M + W on cancer):
   then the rational (or perfect) answer, then the mistake, and "equal"
   overrides the result.
 
-Every teacher is a frozen, hashable, jittable ``teacher(key, new_outcome,
-best_outcome)`` returning an int32 answer code (:data:`april_jax.methods.loop.YES`,
-``NO``, ``EQUAL``, ``SKIP``) or a bool; APRIL's loop takes either.
 :func:`parse` reads the CLI's ``--expert`` specification (and :func:`env_for`
 wraps the env for a myopic one).
+
+References:
+  Akrour, Schoenauer & Sebag (2012), APRIL, §2.2 (the expert's answer);
+  Lee, Smith, Dragan & Abbeel (2021), B-Pref; docs/design.md §5.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import numbers
 from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from april_jax.methods.loop import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert
+from april_jax._checks import check_real
+from april_jax.core.rollout import check_env
 
-__all__ = ["SimTeacher", "Equal", "Skip", "Myopic", "Mistake", "Rational", "parse",
-           "parse_fields", "env_for", "SPEC_KEYS", "answer_name"]
+__all__ = ["NO", "YES", "EQUAL", "SKIP", "answer_code", "answer_name", "check_answers",
+           "check_expert", "EmulatedExpert", "NoisyExpert", "BoltzmannExpert",
+           "SimTeacher", "Equal", "Skip", "Myopic", "Mistake", "Rational", "parse",
+           "parse_fields", "env_for", "SPEC_KEYS"]
+
+# --------------------------------------------------------------------------
+# Answers
+# --------------------------------------------------------------------------
+
+NO, YES, EQUAL, SKIP = 0, 1, 2, 3
+"""The answers an expert can give, as int32 codes: the best so far is better
+(``NO``), the new demonstration is better (``YES``), they are equally good
+(``EQUAL``), or no answer (``SKIP``: the query is spent, the archive unchanged).
+An expert may also return a bool (``True`` = ``YES``)."""
 
 _NAMES = {NO: "n", YES: "y", EQUAL: "e", SKIP: "s"}
+_CODES_TEXT = "a bool or an int32 code (NO=0, YES=1, EQUAL=2, SKIP=3; True is YES)"
 
 
 def answer_name(code: int) -> str:
@@ -54,14 +84,100 @@ def answer_name(code: int) -> str:
         raise ValueError(f"answer_name: code must be one of {sorted(_NAMES)}, got {code!r}") from None
 
 
-def _real(name: str, value: Any, where: str, lo: float, hi: float, lo_open: bool) -> float:
-    """``value`` as a float in ``(lo, hi]`` (``lo_open``) or ``[lo, hi]``, else ValueError."""
-    ok = not isinstance(value, bool) and isinstance(value, numbers.Real) and not math.isnan(value)
-    if not (ok and (lo < value if lo_open else lo <= value) and value <= hi):
-        raise ValueError(f"{where}: {name} must be a number in {'(' if lo_open else '['}{lo:g}, "
-                         f"{hi:g}], got {value!r}")
-    return float(value)
+def check_answers(answer: Any, where: str, *, shape: tuple[int, ...] | None = None,
+                  name: str = "answer") -> None:
+    """Raise unless ``answer`` holds answers: bools, or integer codes 0..3.
 
+    The dtype and the shape are checked always; the values only where they
+    can be read. ``answer`` may be concrete (a Python bool or int, a NumPy or
+    JAX array), traced (inside jit or vmap) or abstract (what ``jax.eval_shape``
+    returns). A traced code outside 0..3 cannot be refused: the loop treats it
+    as :data:`SKIP` (the query is spent, the archive unchanged).
+
+    Args:
+      answer: the answer(s).
+      where: the function or class the message names.
+      shape: the shape the answers must have (None: any).
+      name: what the message calls ``answer``.
+
+    Raises:
+      TypeError: not an array of bools or integers; a float (a probability or
+        a score) is not an answer: threshold it first (``p > 0.5``).
+      ValueError: the shape is not ``shape``, or a concrete code is outside 0..3.
+    """
+    if isinstance(answer, (numbers.Number, np.generic)):
+        answer = np.asarray(answer)
+    dtype = getattr(answer, "dtype", None)
+    if dtype is None or not hasattr(answer, "shape"):
+        raise TypeError(f"{where}: {name} must be {_CODES_TEXT}, got {type(answer).__name__}")
+    is_bool = jnp.issubdtype(dtype, jnp.bool_)
+    if not (is_bool or jnp.issubdtype(dtype, jnp.integer)):
+        raise TypeError(f"{where}: {name} must be {_CODES_TEXT}, got dtype {dtype} (a float "
+                        f"would be cast to an int code silently; threshold it, e.g. p > 0.5)")
+    if shape is not None and tuple(answer.shape) != tuple(shape):
+        raise ValueError(f"{where}: {name} must have shape {tuple(shape)}, got {tuple(answer.shape)}")
+    if is_bool or isinstance(answer, (jax.ShapeDtypeStruct, jax.core.Tracer)):
+        return
+    codes = np.asarray(answer)
+    bad = (codes < NO) | (codes > SKIP)
+    if np.any(bad):
+        raise ValueError(f"{where}: {name} must be {_CODES_TEXT}, got the code "
+                         f"{int(codes[bad].flat[0])}")
+
+
+def answer_code(answer: Any) -> jax.Array:
+    """An expert's answer as an int32 code (:data:`YES`, :data:`NO`, :data:`EQUAL`,
+    :data:`SKIP`): a bool is ``YES`` or ``NO``, an integer passes through.
+
+    Raises:
+      TypeError, ValueError: as :func:`check_answers` (a float; a concrete code
+        outside 0..3).
+    """
+    check_answers(answer, "answer_code")
+    return jnp.asarray(answer).astype(jnp.int32)
+
+
+def check_expert(expert: Any, where: str) -> None:
+    """Raise ``TypeError`` unless ``expert`` can be an expert: callable as
+    ``expert(key, new_outcome, best_outcome)`` and hashable.
+
+    What it returns is checked where the outcomes' shapes are known (the APRIL
+    loop's ``init``, with ``jax.eval_shape`` and :func:`check_answers`).
+
+    Raises:
+      TypeError: a string (a specification: :func:`parse` reads it), a class
+        rather than an instance, not callable with three arguments, or not
+        hashable (the expert is a static jit argument).
+    """
+    if isinstance(expert, str):
+        raise TypeError(f"{where}: expert must be an expert, not the string {expert!r}; for a "
+                        f"specification use april_jax.methods.experts.parse({expert!r}, env)")
+    if isinstance(expert, type):
+        raise TypeError(f"{where}: expert must be an expert instance, e.g. {expert.__name__}(env), "
+                        f"got the class {expert.__name__}")
+    if not callable(expert):
+        raise TypeError(f"{where}: expert must be callable as expert(key, new_outcome, "
+                        f"best_outcome) (EmulatedExpert(env), SimTeacher(env, ...), ...), got "
+                        f"{type(expert).__name__}")
+    try:
+        hash(expert)
+    except TypeError:
+        raise TypeError(f"{where}: expert must be hashable (a frozen dataclass or a function: it "
+                        f"is a static jit argument), got {type(expert).__name__}") from None
+    try:
+        signature = inspect.signature(expert)
+    except (TypeError, ValueError):  # a builtin without a signature: trust it
+        return
+    try:
+        signature.bind(None, None, None)
+    except TypeError:
+        raise TypeError(f"{where}: expert must take three arguments, expert(key, new_outcome, "
+                        f"best_outcome); {type(expert).__name__} takes {signature}") from None
+
+
+# --------------------------------------------------------------------------
+# Settings
+# --------------------------------------------------------------------------
 
 def _hashable_params(env: Any, params: Any, where: str) -> Any:
     if params is None:
@@ -69,8 +185,15 @@ def _hashable_params(env: Any, params: Any, where: str) -> Any:
     try:
         hash(params)
     except TypeError as err:
-        raise ValueError(f"{where}: params must be hashable (Python numbers, not arrays)") from err
+        raise TypeError(f"{where}: params must be hashable (Python numbers, not arrays)") from err
     return params
+
+
+def _needs_score(env: Any, where: str) -> None:
+    from april_jax.methods.reference import has_trajectory_score
+    if not has_trajectory_score(env):
+        raise ValueError(f"{where}: env {env.name!r} has no trajectory score; give it a "
+                         f"score(outcome, params) method (larger is better)")
 
 
 def _check_myopic(env: Any, gamma: float, where: str) -> None:
@@ -90,6 +213,101 @@ def _check_myopic(env: Any, gamma: float, where: str) -> None:
         f"(step_score(state, next_state, params); cancer and mountain_car have one)")
 
 
+# --------------------------------------------------------------------------
+# The emulated expert and its fallible variants
+# --------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class EmulatedExpert:
+    """The env's own expert: ``env.prefers(new, best)`` (docs/design.md §5).
+
+    Raises:
+      TypeError: ``env`` is not an environment (:func:`~april_jax.core.rollout.check_env`).
+    """
+
+    env: Any
+
+    def __post_init__(self):
+        check_env(self.env, "EmulatedExpert")
+
+    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
+        del key
+        return jnp.asarray(self.env.prefers(new, best), bool)
+
+
+@dataclasses.dataclass(frozen=True)
+class NoisyExpert:
+    """The emulated expert, whose answer is flipped with probability ``flip``.
+
+    Attributes:
+      env: the env.
+      flip: the probability of a flipped answer, in [0, 1].
+
+    Raises:
+      TypeError: ``env`` is not an environment, ``flip`` not a real number.
+      ValueError: ``flip`` outside [0, 1] (or NaN).
+    """
+
+    env: Any
+    flip: float = 0.1
+
+    def __post_init__(self):
+        check_env(self.env, "NoisyExpert")
+        check_real("flip", self.flip, "NoisyExpert", low=0.0, high=1.0)
+
+    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
+        answer = jnp.asarray(self.env.prefers(new, best), bool)
+        return answer ^ jax.random.bernoulli(key, self.flip)
+
+
+@dataclasses.dataclass(frozen=True)
+class BoltzmannExpert:
+    """A fallible expert that errs more on close calls (Boltzmann / Bradley–Terry).
+
+    It prefers the new demonstration with probability
+    ``sigmoid((s(new) − s(best)) / beta)``, where ``s`` is the env's
+    trajectory score in its own units, consistent with ``env.prefers``
+    (:func:`april_jax.methods.reference.trajectory_score`: mountain car −steps, or
+    −1000 − 1000·(goal − highest position) short of the top; cancer −(M + W)
+    for a survivor, −100 − months short of the horizon for a death). So
+    ``beta`` is in steps on mountain car and in units of M + W on cancer; ties
+    are a coin flip.
+
+    Attributes:
+      env: the env.
+      beta: the temperature (a finite number > 0); small is nearly the emulated expert.
+      params: the env params the score reads (default ``env.default_params()``);
+        must be hashable (Python numbers), as the expert is a static argument.
+
+    Raises:
+      TypeError: ``env`` is not an environment, ``beta`` not a real number,
+        ``params`` not hashable.
+      ValueError: ``beta`` not finite and > 0; the env has no trajectory score.
+    """
+
+    env: Any
+    beta: float = 1.0
+    params: Any = None
+
+    def __post_init__(self):
+        where = "BoltzmannExpert"
+        check_env(self.env, where)
+        check_real("beta", self.beta, where, low=0.0, high=math.inf, low_open=True,
+                   high_open=True)
+        object.__setattr__(self, "params", _hashable_params(self.env, self.params, where))
+        _needs_score(self.env, where)
+
+    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
+        from april_jax.methods.reference import trajectory_score
+        d = trajectory_score(self.env, new, self.params) - trajectory_score(
+            self.env, best, self.params)
+        return jax.random.bernoulli(key, jax.nn.sigmoid(d / jnp.float32(self.beta)))
+
+
+# --------------------------------------------------------------------------
+# B-Pref's simulated teachers
+# --------------------------------------------------------------------------
+
 @dataclasses.dataclass(frozen=True)
 class SimTeacher:
     """B-Pref's simulated teacher: skip, equal, myopic, rational and mistake at once.
@@ -103,16 +321,24 @@ class SimTeacher:
         :class:`envs.Discounted` with this γ (skip and equal read the
         undiscounted score, as in B-Pref).
       eps: probability in [0, 1] of flipping the yes/no answer (a mistake).
-      skip: no answer (:data:`~april_jax.methods.loop.SKIP`) when both scores are
-        ``≤ skip``; None (default) never skips.
-      equal: "equal" (:data:`~april_jax.methods.loop.EQUAL`) when the scores differ by
-        less than ``equal`` (≥ 0; 0, the default, never).
+      skip: no answer (:data:`SKIP`) when both scores are ``≤ skip`` (a
+        finite number); None (default) never skips.
+      equal: "equal" (:data:`EQUAL`) when the scores differ by less than
+        ``equal`` (finite, ≥ 0; 0, the default, never).
       params: the env params the score reads (default ``env.default_params()``;
         hashable).
 
     With every option off it answers exactly as the emulated expert. The
     random draws are two uniforms of the key (``jax.random.uniform(key,
     (2,))``): the first decides the rational answer, the second the mistake.
+
+    Raises:
+      TypeError: ``env`` is not an environment (a name: ``envs.make(name)``),
+        a setting is not a real number (a bool, a string), ``params`` is not
+        hashable.
+      ValueError: a setting outside its range (or NaN); a setting that reads
+        the score on an env without one; ``gamma < 1`` on an env that is not
+        :class:`envs.Discounted` with the same γ.
     """
 
     env: Any
@@ -122,30 +348,21 @@ class SimTeacher:
     skip: float | None = None
     equal: float = 0.0
     params: Any = None
-    jittable = True
 
     def __post_init__(self):
         where = type(self).__name__
-        if self.beta is not None:
-            _real("beta", self.beta, where, 0.0, math.inf, lo_open=True)
-            if not math.isfinite(float(self.beta)):
-                raise ValueError(f"{where}: beta must be a finite number > 0 or None, "
-                                 f"got {self.beta!r}")
-        _real("gamma", self.gamma, where, 0.0, 1.0, lo_open=True)
-        _real("eps", self.eps, where, 0.0, 1.0, lo_open=False)
-        if self.skip is not None:
-            if isinstance(self.skip, bool) or not isinstance(self.skip, numbers.Real) or not (
-                    math.isfinite(float(self.skip))):
-                raise ValueError(f"{where}: skip must be a finite number or None, got {self.skip!r}")
-        _real("equal", self.equal, where, 0.0, math.inf, lo_open=False)
-        if not math.isfinite(float(self.equal)):
-            raise ValueError(f"{where}: equal must be a finite number >= 0, got {self.equal!r}")
+        check_env(self.env, where)
+        inf = math.inf
+        check_real("beta", self.beta, where, low=0.0, high=inf, low_open=True, high_open=True,
+                   allow_none=True)
+        check_real("gamma", self.gamma, where, low=0.0, high=1.0, low_open=True)
+        check_real("eps", self.eps, where, low=0.0, high=1.0)
+        check_real("skip", self.skip, where, low=-inf, high=inf, low_open=True, high_open=True,
+                   allow_none=True)
+        check_real("equal", self.equal, where, low=0.0, high=inf, high_open=True)
         object.__setattr__(self, "params", _hashable_params(self.env, self.params, where))
-        from april_jax.methods.reference import has_trajectory_score
-        if (self.beta is not None or self.skip is not None or self.equal > 0) and \
-                not has_trajectory_score(self.env):
-            raise ValueError(f"{where}: env {self.env.name!r} has no trajectory score; give it "
-                             f"a score(outcome, params) method (larger is better)")
+        if self.beta is not None or self.skip is not None or self.equal > 0:
+            _needs_score(self.env, where)
         if self.gamma < 1.0:
             _check_myopic(self.env, self.gamma, where)
 
@@ -178,15 +395,25 @@ class SimTeacher:
 
 def Equal(env: Any, threshold: float, params: Any = None) -> SimTeacher:
     """B-Pref's "equal" teacher: ``EQUAL`` when ``|s(new) − s(best)| < threshold``,
-    otherwise the perfect answer (a :class:`SimTeacher` with only ``equal``)."""
-    if isinstance(threshold, numbers.Real) and not isinstance(threshold, bool) and threshold <= 0:
-        raise ValueError(f"Equal: threshold must be a finite number > 0, got {threshold!r}")
+    otherwise the perfect answer (a :class:`SimTeacher` with only ``equal``).
+
+    Raises:
+      TypeError, ValueError: ``threshold`` not a finite number > 0; as :class:`SimTeacher`.
+    """
+    check_real("threshold", threshold, "Equal", low=0.0, high=math.inf, low_open=True,
+               high_open=True)
     return SimTeacher(env, equal=threshold, params=params)
 
 
 def Skip(env: Any, threshold: float, params: Any = None) -> SimTeacher:
     """B-Pref's "skip" teacher: ``SKIP`` when both scores are ``≤ threshold``,
-    otherwise the perfect answer (a :class:`SimTeacher` with only ``skip``)."""
+    otherwise the perfect answer (a :class:`SimTeacher` with only ``skip``).
+
+    Raises:
+      TypeError, ValueError: ``threshold`` not a finite number; as :class:`SimTeacher`.
+    """
+    check_real("threshold", threshold, "Skip", low=-math.inf, high=math.inf, low_open=True,
+               high_open=True)
     return SimTeacher(env, skip=threshold, params=params)
 
 
@@ -199,12 +426,17 @@ def Myopic(env: Any, gamma: float, params: Any = None) -> SimTeacher:
 
 
 def Mistake(env: Any, eps: float) -> NoisyExpert:
-    """B-Pref's "mistake" teacher: :class:`~april_jax.methods.loop.NoisyExpert` ``(env, flip=eps)``."""
+    """B-Pref's "mistake" teacher: :class:`NoisyExpert` ``(env, flip=eps)``.
+
+    Raises:
+      TypeError, ValueError: ``eps`` not a number in [0, 1]; as :class:`NoisyExpert`.
+    """
+    check_real("eps", eps, "Mistake", low=0.0, high=1.0)
     return NoisyExpert(env, eps)
 
 
 def Rational(env: Any, beta: float, params: Any = None) -> BoltzmannExpert:
-    """B-Pref's rational (Bradley–Terry) teacher: :class:`~april_jax.methods.loop.BoltzmannExpert`
+    """B-Pref's rational (Bradley–Terry) teacher: :class:`BoltzmannExpert`
     ``(env, beta)``, ``beta`` a temperature in score units (B-Pref's β is ``1 / beta``)."""
     return BoltzmannExpert(env, beta, params)
 
@@ -221,8 +453,8 @@ def parse(spec: str, env: Any, params: Any = None) -> Any:
     ``emulated`` is the env's expert; otherwise comma-separated ``KEY=VALUE``
     settings of :class:`SimTeacher`: ``eps`` (alias ``flip``, ``mistake``),
     ``beta`` (``boltzmann``, ``rational``), ``equal``, ``skip``, ``gamma``
-    (``myopic``). One ``flip=P`` alone is :class:`~april_jax.methods.loop.NoisyExpert`
-    and one ``boltzmann=B`` alone :class:`~april_jax.methods.loop.BoltzmannExpert`
+    (``myopic``). One ``flip=P`` alone is :class:`NoisyExpert`
+    and one ``boltzmann=B`` alone :class:`BoltzmannExpert`
     (the answers the robustness study measured); anything else is a
     :class:`SimTeacher`. Raises ``ValueError`` naming the bad setting.
     """
@@ -249,6 +481,9 @@ def env_for(spec: str, env: Any) -> Any:
 def parse_fields(spec: str) -> dict | None:
     """The :class:`SimTeacher` fields of an ``--expert`` text (None for ``emulated``);
     checks the syntax and each value's range, with no env."""
+    if not isinstance(spec, str):
+        raise TypeError(f"--expert: the specification must be a string (emulated or "
+                        f"KEY=VALUE[,KEY=VALUE...]), got {type(spec).__name__}")
     text = spec.strip()
     if text == "emulated":
         return None

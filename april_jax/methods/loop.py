@@ -33,7 +33,6 @@ Python, then :meth:`APRILMethod.update` (3–4, jitted).
 from __future__ import annotations
 
 import dataclasses
-import numbers
 from typing import Any, NamedTuple
 
 import jax
@@ -42,147 +41,42 @@ import jax.numpy as jnp
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import criteria
 from april_jax.ranking import ranksvm
+from april_jax._checks import check_bool, check_choice, check_real, pytree_dataclass
 from april_jax._checks import check_int as _int
-from april_jax._checks import pytree_dataclass
-from april_jax.core.behaviour import (
-    DEFAULT_CAPACITY,
-    DEFAULT_EPS,
-    Behaviour,
-    _behaviour_batch_jit,
-    _behaviour_jit,
-    default_private_capacity,
-)
+from april_jax.core import keys as keys_lib
+from april_jax.core.behaviour import Behaviour
+from april_jax.core.behaviour import behaviour_batch_unchecked as _behaviour_batch_jit
+from april_jax.core.behaviour import behaviour_unchecked as _behaviour_jit
+from april_jax.core.clusters import DEFAULT_CAPACITY, DEFAULT_EPS, default_private_capacity
 from april_jax.core.es import ESConfig, one_plus_lambda_batch
 from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
-from april_jax.core.rollout import rollout_jit
+from april_jax.core.rollout import check_env, rollout_jit
+from april_jax.methods.experts import (EQUAL, SKIP, YES, EmulatedExpert, answer_code,
+                                       check_answers, check_expert)
 
 __all__ = [
     "APRILConfig",
     "APRILMethod",
     "APRILState",
-    "EmulatedExpert",
-    "NoisyExpert",
-    "BoltzmannExpert",
     "Proposal",
     "BEST_RULES",
     "CRITERIA",
     "EQUAL_RULES",
-    "NO", "YES", "EQUAL", "SKIP",
-    "answer_code",
 ]
 
 CRITERIA = ("aeus", "eubo", "thompson", "utility")
 """Self-training criteria: AEUS (the paper), EUBO or Thompson sampling on a Laplace
 posterior (issue 21, :mod:`april_jax.ranking.bayes`), or the plain utility J_t (PPL, the ablation)."""
 
-NO, YES, EQUAL, SKIP = 0, 1, 2, 3
-"""The answers an expert can give, as int32 codes: the best so far is better
-(``NO``), the new demonstration is better (``YES``), they are equally good
-(``EQUAL``), or no answer (``SKIP``: the query is spent, the archive unchanged).
-An expert may also return a bool (``True`` = ``YES``)."""
-
 EQUAL_RULES = ("skip", "tie")
 """What APRIL does with an "equal" answer (``APRILConfig.equal``): nothing, like a
 skip (the default), or a tie, both orders as RankSVM constraints."""
 
 
-def answer_code(answer: Any) -> jax.Array:
-    """An expert's answer as an int32 code (:data:`YES`, :data:`NO`, :data:`EQUAL`,
-    :data:`SKIP`): a bool is ``YES`` or ``NO``, an integer passes through."""
-    return jnp.asarray(answer).astype(jnp.int32)
-
-
 BEST_RULES = ("last_winner", "utility")
 """Which demonstration is the best (``APRILConfig.best``): the last one the expert
 preferred (the paper, SPEC §1), or the archived one of highest learned utility."""
-
-
-def _positive(name, value, where):
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
-            0 < float(value) < float("inf")):
-        raise ValueError(f"{where}: {name} must be a finite number > 0, got {value!r}")
-
-
-# --------------------------------------------------------------------------
-# Experts
-# --------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class EmulatedExpert:
-    """The env's own expert: ``env.prefers(new, best)`` (SPEC §5)."""
-
-    env: Any
-    jittable = True
-
-    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
-        del key
-        return jnp.asarray(self.env.prefers(new, best), bool)
-
-
-@dataclasses.dataclass(frozen=True)
-class NoisyExpert:
-    """The emulated expert, whose answer is flipped with probability ``flip``."""
-
-    env: Any
-    flip: float = 0.1
-    jittable = True
-
-    def __post_init__(self):
-        if isinstance(self.flip, bool) or not isinstance(self.flip, numbers.Real) or not (
-                0.0 <= self.flip <= 1.0):
-            raise ValueError(f"NoisyExpert: flip must be in [0, 1], got {self.flip!r}")
-
-    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
-        answer = jnp.asarray(self.env.prefers(new, best), bool)
-        return answer ^ jax.random.bernoulli(key, self.flip)
-
-
-@dataclasses.dataclass(frozen=True)
-class BoltzmannExpert:
-    """A fallible expert that errs more on close calls (Boltzmann / Bradley–Terry).
-
-    It prefers the new demonstration with probability
-    ``sigmoid((s(new) − s(best)) / beta)``, where ``s`` is the env's
-    trajectory score in its own units, consistent with ``env.prefers``
-    (:func:`april_jax.methods.reference.trajectory_score`: mountain car −steps, or
-    −1000 − 1000·(goal − highest position) short of the top; cancer −(M + W)
-    for a survivor, −100 − months short of the horizon for a death). So
-    ``beta`` is in steps on mountain car and in units of M + W on cancer; ties
-    are a coin flip.
-
-    Attributes:
-      env: the env.
-      beta: the temperature (> 0); small is nearly the emulated expert.
-      params: the env params the score reads (default ``env.default_params()``);
-        must be hashable (Python numbers), as the expert is a static argument.
-    """
-
-    env: Any
-    beta: float = 1.0
-    params: Any = None
-    jittable = True
-
-    def __post_init__(self):
-        _positive("beta", self.beta, "BoltzmannExpert")
-        if self.params is None:
-            object.__setattr__(self, "params", self.env.default_params())
-        try:
-            hash(self.params)
-        except TypeError as err:
-            raise ValueError("BoltzmannExpert: params must be hashable (Python numbers, "
-                             "not arrays)") from err
-        from april_jax.methods.reference import has_trajectory_score
-        if not has_trajectory_score(self.env):
-            raise ValueError(
-                f"BoltzmannExpert: env {self.env.name!r} has no trajectory score; give it a "
-                f"score(outcome, params) method (larger is better)")
-
-    def __call__(self, key: jax.Array, new: Any, best: Any) -> jax.Array:
-        from april_jax.methods.reference import trajectory_score
-        d = trajectory_score(self.env, new, self.params) - trajectory_score(
-            self.env, best, self.params)
-        return jax.random.bernoulli(key, jax.nn.sigmoid(d / jnp.float32(self.beta)))
 
 
 # --------------------------------------------------------------------------
@@ -191,7 +85,11 @@ class BoltzmannExpert:
 
 @dataclasses.dataclass(frozen=True)
 class APRILConfig:
-    """Settings of an APRIL run (hashable; defaults per SPEC §2–§4).
+    """Settings of an APRIL run (hashable: a static jit argument).
+
+    Defaults follow docs/design.md §2–§4; the measurements behind the
+    defaults that are this project's choice are in docs/deviations.md
+    ("Measurements behind the defaults").
 
     Attributes:
       es: the self-training (1+λ)-ES (budget 200, λ = 10, 1 restart; σ0 by the
@@ -211,28 +109,19 @@ class APRILConfig:
       C: RankSVM soft-margin weight (100).
       eps: ε of the sensorimotor clusters (0.5).
       num_trajectories: K per self-training candidate; None = 11 for a
-        stochastic env, 1 for a deterministic one (SPEC §3).
+        stochastic env, 1 for a deterministic one (docs/design.md §3).
       cluster_capacity: K_max, the archive's shared clusters (128).
       private_capacity: private cluster slots per candidate trajectory; None =
         ``min(64, horizon)``.
       eval_rollouts: rollouts of the recorded true performance; None = 100 on
-        a stochastic env, 1 otherwise (SPEC §5).
-      solver: the RankSVM solver's static settings. The loop's default stops
-        FISTA on a problem whose duality gap has not halved in 500 steps
-        (``patience``; the solver's own default is 4000) and hands it to the
-        solver's exact active-set finish (``finish_rounds``), which certifies
-        most of them: on cancer (σ = 0.1, 3 runs × 40 queries) the unconverged
-        AEUS solves went from 253 to 96 with the same results (before σ0
-        scaled with the dimension). The rest sit at float32's floor: more
-        patience (100,000 steps, 16 finish rounds) leaves them unconverged,
-        and re-solving every such candidate in float64 changes no
-        self-training choice (benchmarks/unconverged.py, cancer σ = 0.1 and
-        0, 3 runs × 40 queries: [1, 0, 1] and [0, 0, 0] unconverged
-        candidates, float32 AEUS within 3.2e-5 relative of float64, θ,
-        chain, step sizes, answers and recorded values bit-identical). They
-        are still counted (``unconverged`` in :meth:`APRILMethod.health` and
-        the results' health CSV), and printed as an information line, not as
-        a column of the health table.
+        a stochastic env, 1 otherwise (docs/design.md §5).
+      solver: the RankSVM solver's static settings
+        (:class:`april_jax.ranking.ranksvm.SolverConfig`). The loop's default
+        gives up FISTA on a problem whose duality gap has not halved in 500
+        steps (``patience``; the solver's own default is 4000) and hands it to
+        the exact active-set finish (``finish_rounds``). Solves left
+        unconverged are counted (``unconverged`` in
+        :meth:`APRILMethod.health` and the results' health CSV).
       aeus_chunk, aeus_method: how AEUS batches its problems (see
         :func:`april_jax.ranking.criteria.aeus`); the work queue (default) keeps one
         slow problem from holding up a whole chunk.
@@ -241,16 +130,15 @@ class APRILConfig:
       aeus_warm: the pair problems' warm start, ``"archive"`` (default:
         FISTA from the archive's solution) or ``"path"`` (the active-set
         path, then FISTA where its point fails the gap test; with
-        ``aeus_method="queue"``). Same values up to the solver's tolerance;
-        the README's loop results were measured with ``"archive"``.
+        ``aeus_method="queue"``). Same values up to the solver's tolerance.
       aeus_runs: ``"map"`` (default): the runs' RankSVM problems are solved
         one run after the other (``lax.map``), each run's work queue alone;
         ``"vmap"``: all runs' queues in one batched loop, which runs until
-        the slowest problem of any run stops (2-3x slower on cancer archives,
-        benchmarks/throughput_loop.py). Same values.
+        the slowest problem of any run stops. Same values.
       terminal_cluster: behaviour vectors normalised over the horizon, with
-        the steps after death or the goal in one reserved cluster (SPEC §5's
-        ablation; :func:`april_jax.ranking.archive.with_terminal`).
+        the steps after death or the goal in one reserved cluster (the
+        ablation of docs/design.md §5;
+        :func:`april_jax.ranking.archive.with_terminal`).
       common_random_numbers: the candidates of one self-training call share
         their K trajectory keys (the same deaths and noise for every
         candidate of a fitness call); off by default.
@@ -268,11 +156,21 @@ class APRILConfig:
         hinges together are flat while ``|⟨w, u_new − u_best⟩| ≤ 1`` and push
         the utility difference back inside that band; the archive gets room
         for two constraints per query). A skip (:data:`SKIP`) never adds anything.
-      optimizer: ``"es"`` (the (1+λ)-ES of ``es``, SPEC §4) or ``"cmaes"``
-        (SPEC §4's ablation: CMA-ES with its default λ and σ0 = ``es.sigma0``,
-        started at the best demonstration's θ, ``es.budget // λ``
-        generations ranked by AEUS; the proposal is the best candidate it
-        evaluated).
+      optimizer: ``"es"`` (the (1+λ)-ES of ``es``, docs/design.md §4) or
+        ``"cmaes"`` (the ablation of docs/design.md §4: CMA-ES with its default
+        λ and σ0 = ``es.sigma0``, started at the best demonstration's θ,
+        ``es.budget // λ`` generations ranked by AEUS; the proposal is the
+        best candidate it evaluated).
+
+    Raises:
+      TypeError: a setting of the wrong type (a bool or a string for a
+        number, a number for a bool, ``es`` or ``solver`` not their config).
+      ValueError: a setting out of its range or not one of its named choices.
+
+    References:
+      Akrour, Schoenauer & Sebag (2012), APRIL: paper §2.2 (the loop, problem
+      (P)) and §3.2 (AEUS, Eq. (ct)); docs/design.md §1–§4;
+      docs/deviations.md.
     """
 
     es: ESConfig = ESConfig()
@@ -298,35 +196,24 @@ class APRILConfig:
     def __post_init__(self):
         where = "APRILConfig"
         if not isinstance(self.es, ESConfig):
-            raise ValueError(f"{where}: es must be an ESConfig, got {self.es!r}")
-        if self.criterion not in CRITERIA:
-            raise ValueError(f"{where}: criterion must be one of {CRITERIA}, got {self.criterion!r}")
-        _positive("C", self.C, where)
-        _positive("eps", self.eps, where)
+            raise TypeError(f"{where}: es must be an ESConfig, got {self.es!r}")
+        if not isinstance(self.solver, ranksvm.SolverConfig):
+            raise TypeError(f"{where}: solver must be a ranksvm.SolverConfig, got {self.solver!r}")
+        for name in ("C", "eps"):
+            check_real(name, getattr(self, name), where, low=0.0, high=float("inf"),
+                       low_open=True, high_open=True)
         _int("num_trajectories", self.num_trajectories, 1, where, allow_none=True)
         _int("cluster_capacity", self.cluster_capacity, 1, where)
         _int("private_capacity", self.private_capacity, 1, where, allow_none=True)
         _int("eval_rollouts", self.eval_rollouts, 1, where, allow_none=True)
         _int("aeus_chunk", self.aeus_chunk, 1, where)
-        if not isinstance(self.aeus_dedup, bool):
-            raise ValueError(f"{where}: aeus_dedup must be a bool, got {self.aeus_dedup!r}")
-        for name in ("terminal_cluster", "common_random_numbers"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{where}: {name} must be a bool, got {getattr(self, name)!r}")
-        if self.best not in BEST_RULES:
-            raise ValueError(f"{where}: best must be one of {BEST_RULES}, got {self.best!r}")
-        if self.equal not in EQUAL_RULES:
-            raise ValueError(f"{where}: equal must be one of {EQUAL_RULES}, got {self.equal!r}")
-        if self.optimizer not in ("es", "cmaes"):
-            raise ValueError(f"{where}: optimizer must be 'es' or 'cmaes', got {self.optimizer!r}")
-        if self.aeus_runs not in ("map", "vmap"):
-            raise ValueError(f"{where}: aeus_runs must be 'map' or 'vmap', got {self.aeus_runs!r}")
-        if self.aeus_method not in ("chunked", "queue"):
-            raise ValueError(f"{where}: aeus_method must be 'chunked' or 'queue', "
-                             f"got {self.aeus_method!r}")
-        if self.aeus_warm not in ranksvm.WARM_STARTS:
-            raise ValueError(f"{where}: aeus_warm must be one of {ranksvm.WARM_STARTS}, "
-                             f"got {self.aeus_warm!r}")
+        for name in ("aeus_dedup", "terminal_cluster", "common_random_numbers"):
+            check_bool(name, getattr(self, name), where)
+        for name, choices in (("criterion", CRITERIA), ("best", BEST_RULES),
+                              ("equal", EQUAL_RULES), ("optimizer", ("es", "cmaes")),
+                              ("aeus_runs", ("map", "vmap")), ("aeus_method", ("chunked", "queue")),
+                              ("aeus_warm", ranksvm.WARM_STARTS)):
+            check_choice(name, getattr(self, name), choices, where)
 
 
 @pytree_dataclass
@@ -411,10 +298,18 @@ class APRILMethod:
       queries: the number of queries the archive has room for (its capacity
         is ``queries + 1`` demonstrations; static).
       config: :class:`APRILConfig`.
-      expert: a jittable expert ``expert(key, new_outcome, best_outcome) ->
-        bool`` or an int32 answer code (:data:`YES`, :data:`NO`, :data:`EQUAL`,
-        :data:`SKIP`; :mod:`april_jax.methods.experts`); default :class:`EmulatedExpert`
-        of ``env``.
+      expert: a jittable, hashable expert ``expert(key, new_outcome,
+        best_outcome)`` returning a bool or an int32 answer code
+        (:mod:`april_jax.methods.experts`: ``YES``, ``NO``, ``EQUAL``,
+        ``SKIP``); default :class:`~april_jax.methods.experts.EmulatedExpert`
+        of ``env``. Its answer is checked once, on shapes, by :meth:`init`.
+
+    Raises:
+      TypeError: ``env`` not an environment, ``policy`` not an
+        :class:`MLPPolicy`, ``config`` not an :class:`APRILConfig`, ``expert``
+        not an expert (:func:`~april_jax.methods.experts.check_expert`).
+      ValueError: ``queries`` not an integer >= 1; the policy's inputs do not
+        match the env.
     """
 
     env: Any
@@ -426,11 +321,17 @@ class APRILMethod:
     name = "APRIL"
 
     def __post_init__(self):
-        _int("queries", self.queries, 1, "APRILMethod")
+        where = "APRILMethod"
+        check_env(self.env, where)
+        if not isinstance(self.policy, MLPPolicy):
+            raise TypeError(f"{where}: policy must be an MLPPolicy (MLPPolicy.for_env(env)), "
+                            f"got {type(self.policy).__name__}")
+        _int("queries", self.queries, 1, where)
         if not isinstance(self.config, APRILConfig):
-            raise ValueError(f"APRILMethod: config must be an APRILConfig, got {self.config!r}")
+            raise TypeError(f"{where}: config must be an APRILConfig, got {self.config!r}")
         if self.expert is None:
             object.__setattr__(self, "expert", EmulatedExpert(self.env))
+        check_expert(self.expert, where)
         if self.policy.num_inputs != self.env.obs_dim:
             raise ValueError(
                 f"APRILMethod: policy has {self.policy.num_inputs} inputs, env "
@@ -474,13 +375,8 @@ class APRILMethod:
         beh = self._behaviour(clusters, sm, valid, params, batched=False)
         return beh, _index0(traj.outcome), sm, valid
 
-    @staticmethod
-    def _init_keys(key):
-        """A run's key → (θ0, first demonstration, evaluation, run) keys."""
-        return tuple(jax.random.split(key, 4))
-
     def _init_one(self, key, params):
-        k_theta, k_demo, k_eval, k_run = self._init_keys(key)
+        k_theta, k_demo, k_eval, k_run = keys_lib.start(key)
         env = self.env
         rows = 2 * self.queries if self.config.equal == "tie" else None
         arch = archive_lib.init_archive(self.queries + 1, self.policy.num_params,
@@ -597,12 +493,12 @@ class APRILMethod:
 
     def _propose_batch(self, state: APRILState, params) -> Proposal:
         arch = state.archive
-        keys = jax.vmap(lambda kk: jax.random.split(kk, 3))(state.key)
-        key, k_es, k_demo = keys[:, 0], keys[:, 1], keys[:, 2]
+        streams = jax.vmap(keys_lib.streams)(state.key)
+        key, k_es, k_demo = streams.next, streams.es, streams.demo
         best = jax.vmap(lambda a: a.best_theta)(arch)
         draw_keys = None
         if self.config.criterion == "thompson":
-            draw_keys = jax.vmap(lambda kk: jax.random.fold_in(kk, 21))(k_es)
+            draw_keys = streams.draw
         fitness = self._fitness(arch, params, draw_keys)
         if self.config.optimizer == "cmaes":
             es = self._cmaes_search(fitness, best, k_es)
@@ -689,18 +585,40 @@ class APRILMethod:
     # ----- the batched interface the driver uses
 
     def init(self, key: jax.Array, params, runs: int) -> APRILState:
-        """Iteration 0 of ``runs`` independent runs (θ ~ N(0, I) demonstrated)."""
+        """Iteration 0 of ``runs`` independent runs (θ ~ N(0, I) demonstrated).
+
+        Before anything compiles, the expert's answer to one query is checked
+        on shapes alone (``jax.eval_shape``, on the outcomes the loop gives
+        it): a bool or an integer code of shape (), not a float
+        (:func:`~april_jax.methods.experts.check_answers`).
+
+        Raises:
+          ValueError: ``runs`` not an integer >= 1; an answer of the wrong shape.
+          TypeError: an answer that is not a bool or an integer code.
+        """
         _int("runs", runs, 1, "APRILMethod.init")
+        self._check_expert_answer(key, params)
         return _init_jit(self, key, params, runs)
 
+    def _check_expert_answer(self, key, params):
+        def one_query(key, params):
+            k_theta, k_demo = jax.random.split(key)
+            traj = rollout_jit(self.env, self.policy, self.policy.init(k_theta)[None, :], k_demo,
+                               params, 1, False, None)
+            outcome = _index0(traj.outcome)
+            return self.expert(jax.random.fold_in(key, 1), outcome, outcome)
+
+        check_answers(jax.eval_shape(one_query, key, params), "APRILMethod", shape=(),
+                      name=f"the answer of expert {type(self.expert).__name__}")
+
     def _init_batch(self, key, params, runs):
-        keys = jax.random.split(key, runs)
+        keys = keys_lib.runs(key, runs)
         return jax.vmap(self._init_one, in_axes=(0, None))(keys, params)
 
     def step(self, state: APRILState, params) -> tuple[APRILState, Performance]:
         """One query of every run → (state, Performance with fields (R, 1))."""
         proposal = self._propose_batch(state, params)
-        k_expert = jax.vmap(lambda kk: jax.random.fold_in(kk, 1))(state.key)
+        k_expert = jax.vmap(keys_lib.streams)(state.key).expert
         answer = jax.vmap(self.expert)(k_expert, proposal.outcome, state.best_outcome)
         return self.update(state, proposal, answer_code(answer), params)
 
@@ -711,8 +629,15 @@ class APRILMethod:
     def update(self, state: APRILState, proposal: Proposal, answer: jax.Array,
                params) -> tuple[APRILState, Performance]:
         """Steps 3–4 given the expert's (R,) answers: bools (``True``: the new
-        demonstration is better) or int32 codes (:data:`YES`, :data:`NO`,
-        :data:`EQUAL`, :data:`SKIP`)."""
+        demonstration is better) or int32 codes (``YES``, ``NO``, ``EQUAL``,
+        ``SKIP`` of :mod:`april_jax.methods.experts`).
+
+        Concrete answers are checked (:func:`~april_jax.methods.experts.check_answers`:
+        a float or a code outside 0..3 raises); a traced code outside 0..3
+        cannot be read and is treated as ``SKIP`` (the query is spent, the
+        archive unchanged).
+        """
+        check_answers(answer, "APRILMethod.update", shape=jnp.shape(state.queries))
         new, perf = jax.vmap(self._update_one, in_axes=(0, 0, 0, None))(
             state, proposal, answer, params)
         return new, jax.tree.map(lambda x: x[:, None], perf)

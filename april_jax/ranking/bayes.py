@@ -15,8 +15,8 @@ Bradley–Terry (logistic) comparisons and the prior is an isotropic Gaussian::
 
 with ``s`` the ``temperature`` and ``σ_p`` the ``prior_scale``. Logistic
 rather than probit: it is the answer model of the fallible teachers
-(:class:`april_jax.methods.loop.BoltzmannExpert`, B-Pref's ``SimTeacher`` in
-:mod:`april_jax.methods.experts`), on the utility instead of the env's score, and it
+(:class:`april_jax.methods.experts.BoltzmannExpert`, B-Pref's ``SimTeacher``
+in :mod:`april_jax.methods.experts`), on the utility instead of the env's score, and it
 is log-concave, so Newton's method on the MAP needs no line search in practice
 (tests/test_eubo.py: converged in 20 steps up to σ_p / s = 60).
 Only the ratio ``σ_p / s`` changes which candidate a criterion prefers:
@@ -48,15 +48,17 @@ constraint (an empty or one-vector ranking) the posterior is the prior.
 Cost of a fit: ``steps × O(t² D + t³)`` (the Gram matrix once, O(t² D)); of
 EUBO after it, O(t D' + D') per trajectory; of a Thompson draw, O(t D').
 
-All settings are validated at the Python boundary (ValueError naming the
-setting and its range) before anything compiles; ``prior_scale`` and
-``temperature`` may be traced (swept under ``vmap``), ``newton_steps`` is
-static.
+All settings are validated at the Python boundary (a TypeError or
+ValueError naming the setting and its range) before anything compiles;
+``prior_scale`` and ``temperature`` may be arrays, traced too (swept under
+``vmap``: a concrete array is checked, a traced one cannot be), ``newton_steps``
+is static.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from typing import NamedTuple
 
 import jax
@@ -64,7 +66,7 @@ import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import erfcx
 
-from april_jax._checks import check_int, pytree_dataclass
+from april_jax._checks import check_int, check_real, pytree_dataclass
 from april_jax.ranking.archive import Ranking
 from envs.base import check_concrete
 
@@ -76,9 +78,28 @@ NEWTON_STEPS = 20
 """Default Newton steps of the MAP (quadratic convergence; 20 is ample for t ≤ 80)."""
 
 
-def _check(where: str, prior_scale, temperature, newton_steps) -> int:
-    check_concrete("prior_scale", prior_scale, minimum=0.0, strict=True, where=where)
-    check_concrete("temperature", temperature, minimum=0.0, strict=True, where=where)
+def _positive(name: str, value, where: str) -> None:
+    """A finite number > 0: a Python or NumPy number, or an array (checked where concrete)."""
+    if hasattr(value, "shape") and not isinstance(value, numbers.Number):
+        check_concrete(name, value, minimum=0.0, strict=True, where=where)
+    else:
+        check_real(name, value, where, low=0.0, high=math.inf, low_open=True, high_open=True)
+
+
+def _check(where: str, ranking, candidates, prior_scale, temperature, newton_steps,
+           posterior=None) -> int:
+    if not isinstance(ranking, Ranking):
+        raise TypeError(f"{where}: ranking must be an april_jax.ranking.archive.Ranking, got "
+                        f"{type(ranking).__name__}")
+    if candidates is not None and (jnp.ndim(candidates) < 2
+                                   or jnp.shape(candidates)[-1] < ranking.dim):
+        raise ValueError(f"{where}: candidates must have shape (..., K, D') with D' >= the "
+                         f"ranking's dimension {ranking.dim}, got {jnp.shape(candidates)}")
+    if posterior is not None and not isinstance(posterior, Laplace):
+        raise TypeError(f"{where}: posterior must be a Laplace (bayes.laplace(ranking)) or None, "
+                        f"got {type(posterior).__name__}")
+    _positive("prior_scale", prior_scale, where)
+    _positive("temperature", temperature, where)
     return check_int("newton_steps", newton_steps, 1, where)
 
 
@@ -157,9 +178,12 @@ def laplace(ranking: Ranking, prior_scale=PRIOR_SCALE, temperature=TEMPERATURE,
       tol: gradient-norm threshold of ``converged`` (> 0).
     Returns:
       :class:`Laplace` at the ranking's dimension D.
+    Raises:
+      TypeError: ``ranking`` not a Ranking; a setting not a number (a bool, a string).
+      ValueError: a setting out of its range (or NaN); ``newton_steps`` not an integer >= 1.
     """
-    newton_steps = _check("laplace", prior_scale, temperature, newton_steps)
-    check_concrete("tol", tol, minimum=0.0, strict=True, where="laplace")
+    newton_steps = _check("laplace", ranking, None, prior_scale, temperature, newton_steps)
+    _positive("tol", tol, "laplace")
     rows = ranking.rows()                              # (t, D), 0 on masked rows
     mask = ranking.mask.astype(rows.dtype)
     sp = jnp.asarray(prior_scale, rows.dtype)
@@ -273,9 +297,13 @@ def eubo(ranking: Ranking, candidates: jax.Array, prior_scale=PRIOR_SCALE,
         fits it once per query, outside the self-training search).
     Returns:
       :class:`EUBOValue`.
+    Raises:
+      TypeError, ValueError: as :func:`laplace`; ``candidates`` of the wrong
+        shape, ``posterior`` not a :class:`Laplace`.
 
     Cost: the fit (:func:`laplace`), then O(t D') per trajectory.
     """
+    _check("eubo", ranking, candidates, prior_scale, temperature, newton_steps, posterior)
     if posterior is None:
         posterior = laplace(ranking, prior_scale, temperature, newton_steps)
     dim = candidates.shape[-1]
@@ -313,10 +341,17 @@ def thompson(ranking: Ranking, candidates: jax.Array, key: jax.Array,
     Args:
       ranking, candidates, prior_scale, temperature, newton_steps, posterior:
         as :func:`eubo`.
-      key: the draw's key.
+      key: the draw's key (``jax.random.key``).
     Returns:
       (...,) the candidates' values.
+    Raises:
+      TypeError, ValueError: as :func:`eubo`; ``key`` not one PRNG key.
     """
+    _check("thompson", ranking, candidates, prior_scale, temperature, newton_steps, posterior)
+    dtype, shape = getattr(key, "dtype", None), jnp.shape(key) if hasattr(key, "shape") else None
+    if not ((dtype is not None and jnp.issubdtype(dtype, jax.dtypes.prng_key) and shape == ())
+            or (dtype == jnp.uint32 and shape == (2,))):  # a typed key, or a raw one
+        raise TypeError(f"thompson: key must be one PRNG key (jax.random.key(seed)), got {key!r}")
     if posterior is None:
         posterior = laplace(ranking, prior_scale, temperature, newton_steps)
     w = posterior.sample(key, candidates.shape[-1])

@@ -24,6 +24,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from april_jax._checks import check_bool, check_choice, check_int, check_real
 from april_jax.ranking import ranksvm
 from april_jax.ranking.archive import Ranking
 
@@ -63,19 +64,19 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
         its problem converges. The queue gains most when many problems are
         trivial (a new constraint the archive's ``w`` already meets with
         margin ≥ 1 converges at once), as on the Fig. 1 pool;
-        benchmarks/throughput_aeus.py times both. Same values up to the
+        benchmarks/speed/throughput_aeus.py times both. Same values up to the
         tolerance.
       dedup: with ``method="queue"``, solve each distinct behaviour vector
         once (static). Identical trajectories are common — on cancer, two
         trajectories of a policy that die in the same month, or survive,
         have the same vector; on mountain car, offspring that move the same
         way — and equal vectors have equal brackets, so the result is the
-        same, computed from fewer problems (benchmarks/throughput_loop.py
+        same, computed from fewer problems (benchmarks/speed/throughput_loop.py
         times the loop's generation with and without).
       warm: the pair problems' warm start (static, :data:`ranksvm.WARM_STARTS`):
         ``"archive"`` (FISTA from the archive's solution) or ``"path"`` (the
         active-set path from it, then FISTA only where the path's point fails
-        the gap test; benchmarks/throughput_aeus.py times both). Same
+        the gap test; benchmarks/speed/throughput_aeus.py times both). Same
         values up to the tolerance.
     Returns:
       :class:`AEUSValue`; ``value`` has the candidates' leading shape.
@@ -83,12 +84,12 @@ def aeus(ranking: Ranking, candidates: jax.Array, C=100.0,
     The 2K problems per candidate warm-start from the archive's own dual
     solution and share its Gram matrix (:func:`ranksvm.solve_pair`).
     """
-    if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-        raise ValueError(f"aeus: chunk must be an integer >= 1, got {chunk!r}")
-    if method not in ("chunked", "queue"):
-        raise ValueError(f"aeus: method must be 'chunked' or 'queue', got {method!r}")
-    if warm not in ranksvm.WARM_STARTS:
-        raise ValueError(f"aeus: warm must be one of {ranksvm.WARM_STARTS}, got {warm!r}")
+    check_int("chunk", chunk, 1, "aeus")
+    check_choice("method", method, ("chunked", "queue"), "aeus")
+    check_bool("dedup", dedup, "aeus")
+    check_choice("warm", warm, ranksvm.WARM_STARTS, "aeus")
+    if not hasattr(C, "shape"):  # an array C (traced, swept) is the caller's to check
+        check_real("C", C, "aeus", low=0.0, high=float("inf"), low_open=True, high_open=True)
     dim = candidates.shape[-1]
     rows = ranking.rows(dim)
     u_best = ranking.best_vector(dim)
