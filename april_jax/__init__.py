@@ -1,88 +1,62 @@
 """april-jax: active preference-based reinforcement learning (APRIL) in JAX.
 
 Akrour, Schoenauer and Sebag, "APRIL: Active Preference-learning based
-Reinforcement Learning", ECML PKDD 2012. The modules follow the paper:
+Reinforcement Learning", ECML PKDD 2012.
 
-* ``policy``    — the one-hidden-layer tanh network over a flat parameter vector;
-* ``rollout``   — batched trajectories (P policies x K trajectories x T steps);
-* ``behaviour`` — epsilon-means sensorimotor clusters and behaviour vectors;
-* ``ranksvm``   — the RankSVM dual solver and the AEUS pair;
-* ``archive``   — demonstrations, ranking constraints, the best so far;
-* ``criteria``  — AEUS (Eq. (ct)) and the greedy utility;
-* ``version_space`` — hit-and-run sampling, eEUS, Random, Max-Coord (Fig. 1);
-* ``es``        — the self-training (1+λ)-ES;
-* ``evaluate``  — the true performance the studies record;
-* ``loop``      — the APRIL iteration, batched over runs; experts;
-* ``driver``    — the Python outer loop: ``run``/``drive``, checkpoints, progress;
-* ``irl``, ``reference``, ``cmaes`` — the baselines (SPEC §6);
-* ``studies``, ``report`` — Fig. 2 / Fig. 3 and the swarm study, tidy CSVs,
-  tables, figures;
-* ``swarm_views`` — the swarm's robot paths as a PNG grid and a GIF;
-* ``teachers``  — B-Pref's simulated teachers (SimTeacher, Equal, Skip, ...).
-* ``interactive`` — a person as the expert: session, JSON Lines log, replay.
+This module is the contract: what it exports is the public API, documented in
+``docs/usage.md``; the layout behind it is ``docs/architecture.md``:
+
+* :mod:`april_jax.core`    — policy, rollouts, sensorimotor clusters and behaviour
+  vectors, the true-performance evaluation, the self-training ES, the key streams;
+* :mod:`april_jax.ranking` — the archive, the RankSVM (one algorithm per file),
+  AEUS / EUBO / Thompson, the Bayesian posterior, the version space of Fig. 1;
+* :mod:`april_jax.methods` — the APRIL loop, every expert and teacher, IRL and its
+  reference policies, the CMA-ES and one-bit baselines;
+* :mod:`april_jax.driver`  — ``run``/``drive``: batched runs, devices, processes,
+  checkpoints, progress;
+* :mod:`april_jax.person`  — a person as the expert: log, session, terminal, replay, web page;
+* :mod:`april_jax.studies` — what ``april reproduce`` runs: tidy results, tables, figures;
+* :mod:`april_jax.cli`     — the ``april`` console script.
 
     >>> import april_jax, envs
     >>> env, params = envs.make("mountain_car")
-    >>> res = april_jax.run(env, key=0, runs=8, iterations=20)
+    >>> res = april_jax.run(env, key=0, runs=2, iterations=3)
     >>> res.value.shape        # (runs, iterations): steps to the top, lower is better
-    (8, 20)
+    (2, 3)
 
-Environments live in the sibling package ``envs`` (``envs.make(name, **options)``:
-``mountain_car``, ``cancer``, ``swarm``).
+Environments live in the sibling package ``envs`` (``envs.make(name, **options)``).
 """
 
-from april_jax.ranking import archive
-from april_jax.core import behaviour
-from april_jax.methods import cmaes
-from april_jax.ranking import criteria
-from april_jax.core import es
-from april_jax.core import evaluate
-from april_jax.methods import irl
-from april_jax.methods import loop
-from april_jax.ranking import ranksvm
-from april_jax.methods import reference
-from april_jax.driver import Results, drive, run, use_compile_cache, use_host_devices
-from april_jax.methods.loop import APRILConfig, APRILMethod
-from april_jax.methods.experts import (BoltzmannExpert, EmulatedExpert, Equal, Mistake, Myopic,
-                                       NoisyExpert, Rational, SimTeacher, Skip)
+from april_jax import core, methods, ranking
+from april_jax.core.es import ESConfig
 from april_jax.core.policy import BatchWeights, MLPPolicy, MLPWeights
 from april_jax.core.rollout import Trajectory, rollout, rollout_jit
+from april_jax.driver import Results, drive, run, use_compile_cache, use_host_devices
+from april_jax.methods import experts
+from april_jax.methods.cmaes import CMAESMethod
+from april_jax.methods.experts import (EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, Equal,
+                                       Mistake, Myopic, NoisyExpert, Rational, SimTeacher, Skip)
+from april_jax.methods.irl import IRLConfig, IRLMethod
+from april_jax.methods.loop import APRILConfig, APRILMethod, APRILState, Proposal
+from april_jax.methods.onebit import OneBitMethod
+from april_jax.ranking.ranksvm import SolverConfig
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "APRILConfig",
-    "APRILMethod",
-    "BoltzmannExpert",
-    "EmulatedExpert",
-    "NoisyExpert",
-    "SimTeacher",
-    "Equal",
-    "Skip",
-    "Myopic",
-    "Mistake",
-    "Rational",
-    "teachers",
-    "Results",
-    "drive",
-    "cmaes",
-    "es",
-    "evaluate",
-    "irl",
-    "reference",
-    "loop",
-    "run",
-    "BatchWeights",
-    "MLPPolicy",
-    "MLPWeights",
-    "Trajectory",
+    # running APRIL
+    "run", "drive", "Results", "use_compile_cache", "use_host_devices",
+    # the method and its configuration
+    "APRILConfig", "APRILMethod", "APRILState", "Proposal", "ESConfig", "SolverConfig",
+    # the experts and teachers (every one in april_jax.methods.experts)
+    "experts", "YES", "NO", "EQUAL", "SKIP",
+    "EmulatedExpert", "NoisyExpert", "BoltzmannExpert",
+    "SimTeacher", "Equal", "Skip", "Myopic", "Mistake", "Rational",
+    # the baselines
+    "IRLConfig", "IRLMethod", "CMAESMethod", "OneBitMethod",
+    # building blocks
+    "MLPPolicy", "MLPWeights", "BatchWeights", "Trajectory", "rollout", "rollout_jit",
+    # the subpackages
+    "core", "ranking", "methods",
     "__version__",
-    "archive",
-    "behaviour",
-    "criteria",
-    "ranksvm",
-    "rollout",
-    "rollout_jit",
-    "use_compile_cache",
-    "use_host_devices",
 ]

@@ -196,7 +196,7 @@ def test_april_improves_cartpole_within_10_queries():
 def test_cli_runs_cmaes_on_gymnax_and_rejects_bad_env_names(tmp_path, capsys, monkeypatch):
     import csv
 
-    from april_jax.cli import main as cli
+    from april_jax import cli
 
     monkeypatch.setenv("APRIL_JAX_CACHE", "off")
     with pytest.raises(SystemExit):
@@ -275,7 +275,7 @@ def test_a_session_and_the_pages_generic_view_on_a_gymnax_env(tmp_path):
     view plots every sensorimotor coordinate, the page's generic view carries
     them step for step (against a rollout made here), and an emulated answer
     is logged."""
-    from april_jax.person import session as ia
+    from april_jax import person as ia
     from april_jax.person import views as web_views
     from april_jax.core.es import ESConfig
     from april_jax.methods.loop import APRILConfig
@@ -303,3 +303,21 @@ def test_a_session_and_the_pages_generic_view_on_a_gymnax_env(tmp_path):
 
     assert s.run(ia.EmulatedAnswers(teachers.parse("emulated", env, params)), 2) == "done"
     assert len(ia.read_log(log).answers) == 2
+
+
+def test_the_adapters_optional_methods():
+    """Score = the return; success threshold = the solved return on the metric;
+    no physical view (the page plots the sensorimotor coordinates); every
+    coordinate labelled."""
+    env, params = envs.make("gymnax:CartPole-v1")
+    out = envs.GymnaxOutcome(ret=jnp.asarray([10.0, 480.0]), length=jnp.asarray([10, 480]),
+                             terminated=jnp.asarray([True, False]),
+                             final_obs=jnp.zeros((2, env.obs_dim)))
+    np.testing.assert_array_equal(env.score(out, params), [10.0, 480.0])
+    op, value = env.success_threshold()
+    assert op == "<=" and list(np.asarray(env.metric(out)) <= value) == [False, True]
+    np.testing.assert_array_equal(env.success(out), [False, True])
+    assert envs.offers(env, "score") and envs.offers(env, "success_threshold")
+    assert not envs.offers(env, "physical_view") and not envs.offers(env, "step_score")
+    assert env.sensorimotor_labels() == tuple((f"sensorimotor[{i}]", i)
+                                              for i in range(env.sensorimotor_dim))

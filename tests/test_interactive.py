@@ -6,8 +6,8 @@ interactive`` / ``april replay`` as a user would, through piped stdin and
 through a pseudo-terminal, on mountain car with a small self-training budget.
 """
 
-import io
 import dataclasses
+import io
 import json
 import os
 import select
@@ -19,13 +19,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny_env import Reach
 
 import april_jax
 import envs
-from april_jax.person import session as ia
+from april_jax import person as ia
 from april_jax.core.es import ESConfig
-from april_jax.methods.loop import APRILConfig, BoltzmannExpert, EmulatedExpert, NoisyExpert
-from tiny_env import Reach
+from april_jax.methods.experts import BoltzmannExpert, EmulatedExpert, NoisyExpert
+from april_jax.methods.loop import APRILConfig
+from april_jax.person.log import outcome_dict, same_outcome
 
 ENV = Reach()
 PARAMS = ENV.default_params()
@@ -139,6 +141,39 @@ def test_skip_learns_nothing_but_moves_to_a_new_candidate(tmp_path):
     assert rec["answer"] == "s" and rec["value"] is None
 
 
+def test_a_failed_write_changes_nothing_and_a_retry_logs_once(tmp_path, monkeypatch):
+    """The log line is written (and fsynced) before the session takes the
+    answer: a disk that fails mid-line leaves the session and the log as they
+    were, and answering the same query again logs it once."""
+    from april_jax.person import log as plog
+
+    path = tmp_path / "log.jsonl"
+    s = _session(path, iterations=3)
+    s.answer(s.query(), "y")
+    q = s.query()
+    state, best, text = s.state, s.best, path.read_bytes()
+
+    def full_disk(p, line):
+        with open(p, "a") as f:
+            f.write(line[:25])  # part of the line reaches the file, then the write fails
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(plog, "append_line", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        s.answer(q, "n")
+    _assert_same_state(s.state, state)
+    assert s.done == 1 and len(s.history) == 1 and s.best is best
+    assert path.read_bytes() == text  # the partial line was cut off again
+    monkeypatch.undo()
+    rec = s.answer(q, "n")
+    assert [r["iteration"] for r in _records(path)[1:]] == [1, 2] and rec["answer"] == "n"
+    whole = _session(tmp_path / "whole.jsonl", iterations=3)
+    whole.answer(whole.query(), "y")
+    whole.answer(whole.query(), "n")
+    _assert_same_state(s.state, whole.state)  # the answer was applied once
+    _assert_same_state(_session(path, iterations=3).state, s.state)
+
+
 def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
     s = _session(tmp_path / "log.jsonl", iterations=8)
     s.run(ia.EmulatedAnswers(EmulatedExpert(ENV)))
@@ -152,7 +187,7 @@ def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
     assert rep.utility.shape == (int(ranking.count),)
     assert np.all(rep.utility[best] >= rep.utility - 1e-6)
     # Against RankSVM solved afresh: the constraints rebuilt by hand from the
-    # log's answers (SPEC §1: "y" puts the new demonstration above the best,
+    # log's answers (docs/design.md §1: "y" puts the new demonstration above the best,
     # which it replaces), problem (P) solved by cvxpy in float64. The archive's
     # solve stops at a duality gap g <= tol·F, so ‖w − w*‖ <= sqrt(2·tol·F)
     # and each utility is off by at most ‖u_i‖ times that.
@@ -257,7 +292,7 @@ def test_boltzmann_expert_follows_the_logistic_law():
     e = BoltzmannExpert(env, 1.0)
     fail = envs.MountainCarOutcome(jnp.bool_(False), jnp.int32(1000), jnp.float32(0.4))
     assert bool(e(keys[0], _mc_outcome(999), fail))
-    with pytest.raises(ValueError, match="beta must be a finite number > 0"):
+    with pytest.raises(ValueError, match="BoltzmannExpert: beta must be"):
         BoltzmannExpert(env, 0.0)
     with pytest.raises(ValueError, match="no trajectory score"):
         BoltzmannExpert(ENV, 1.0)
@@ -277,10 +312,23 @@ def test_text_plot_puts_marks_on_their_rows():
 
 def test_the_view_shows_both_outcomes_and_a_plot_per_coordinate(tmp_path):
     s = _session(tmp_path / "log.jsonl", iterations=3)
-    text = ia.render(s.query())
+    q = s.query()
+    text = ia.render(q)
     assert "query 1 of 3" in text and text.count("distance") == 1
     assert text.count("sensorimotor[") == ENV.sensorimotor_dim
-    assert s.query().new.candidate in text and s.best.candidate in text
+    assert q.new.candidate in text and s.best.candidate in text
+
+    # The coordinates plotted are the ones the env names, under its labels.
+    @dataclasses.dataclass(frozen=True)
+    class Labelled(Reach):
+        def sensorimotor_labels(self):
+            return (("steering", 1),)
+
+    text = ia.render(dataclasses.replace(q, env=Labelled()))
+    assert "sensorimotor[" not in text and text.count("steering (scaled") == 1
+    plot = text.split("steering (scaled", 1)[1].splitlines()[1:8]
+    new_row = np.round((1 - q.new.sm[0, 1]) / 2 * 6)  # where step 0 of coordinate 1 is drawn
+    assert plot[int(new_row)][len("  +1 |")] in "*#"
 
 
 # ----- end to end: the command line ----------------------------------------
@@ -425,9 +473,9 @@ def test_outcomes_with_array_fields_are_logged_as_lists():
         final_obs: jax.Array
 
     out = Out(jnp.float32(9.5), jnp.bool_(True), jnp.asarray([0.25, -1.5, 3.0], jnp.float32))
-    logged = json.loads(json.dumps(ia._outcome_dict(out)))
+    logged = json.loads(json.dumps(outcome_dict(out)))
     assert logged == {"ret": 9.5, "done": True, "final_obs": [0.25, -1.5, 3.0]}
-    assert ia._same_outcome(logged, ia._outcome_dict(out))
-    moved = ia._outcome_dict(out._replace(final_obs=jnp.asarray([0.25, -1.5, 3.1])))
-    assert not ia._same_outcome(logged, moved)
-    assert not ia._same_outcome(logged, {**logged, "final_obs": [0.25, -1.5]})
+    assert same_outcome(logged, outcome_dict(out))
+    moved = outcome_dict(out._replace(final_obs=jnp.asarray([0.25, -1.5, 3.1])))
+    assert not same_outcome(logged, moved)
+    assert not same_outcome(logged, {**logged, "final_obs": [0.25, -1.5]})

@@ -26,11 +26,12 @@ pytest.importorskip("starlette")
 pytest.importorskip("httpx")
 
 import envs  # noqa: E402
-from april_jax.person import session as ia  # noqa: E402
-from april_jax.person import web  # noqa: E402
-from april_jax.person import views as web_views  # noqa: E402
+from april_jax import person as ia  # noqa: E402
 from april_jax.core.es import ESConfig  # noqa: E402
 from april_jax.methods.loop import APRILConfig  # noqa: E402
+from april_jax.person import views as web_views  # noqa: E402
+from april_jax.person import web  # noqa: E402
+
 with warnings.catch_warnings():
     # starlette 1.x asks for its httpx fork (httpx2) for the TestClient and
     # warns when it runs on httpx, which still works (the [test] extra installs httpx).
@@ -164,6 +165,54 @@ def test_malformed_answers_get_400_with_a_message(served, body, message):
     assert len(records(log)) == n
 
 
+def _post_answer(app, headers, chunks):
+    """POST /api/answer straight into the ASGI app, its body from ``chunks``
+    (an iterator of bytes) → (status, JSON body, chunks the app read)."""
+    import asyncio
+
+    read, sent = [0], []
+
+    async def receive():
+        chunk = next(chunks, None)
+        if chunk is None:
+            return {"type": "http.request", "body": b"", "more_body": False}
+        read[0] += 1
+        return {"type": "http.request", "body": chunk, "more_body": True}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": "POST", "scheme": "http", "path": "/api/answer",
+             "raw_path": b"/api/answer", "query_string": b"", "root_path": "",
+             "headers": [(b"x-april-token", TOKEN.encode()),
+                         (b"content-type", b"application/json"), *headers],
+             "client": ("127.0.0.1", 50000), "server": ("127.0.0.1", 80)}
+    asyncio.run(app(scope, receive, send))
+    status = next(m["status"] for m in sent if m["type"] == "http.response.start")
+    body = b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body")
+    return status, json.loads(body), read[0]
+
+
+def test_a_body_over_the_cap_is_refused_without_being_read(served):
+    client, _, log = served
+    n = len(records(log))
+    endless = lambda: iter(lambda: b"x" * 1000, None)  # noqa: E731  a body that never ends
+    # Its Content-Length says too much: refused before a byte is read.
+    status, out, read = _post_answer(client.app, [(b"content-length", b"1000000000")], endless())
+    assert status == 400 and "at most 4096" in out["error"] and read == 0
+    # No length (chunked), or a length that lies: refused once the cap is passed.
+    for headers in ([], [(b"content-length", b"100")]):
+        status, out, read = _post_answer(client.app, headers, endless())
+        assert status == 400 and "at most 4096" in out["error"] and read == 5
+    # Under the cap, in many small chunks: read in full and parsed.
+    body = json.dumps({"id": "1-deadbeef", "answer": "maybe"}).encode()
+    status, out, read = _post_answer(client.app, [], iter([body[i:i + 3]
+                                                          for i in range(0, len(body), 3)]))
+    assert status == 400 and "answer must be one of" in out["error"] and read == -(-len(body) // 3)
+    assert len(records(log)) == n
+
+
 def test_progress_is_streamed_and_the_history_grows(served):
     client, get, log = served
     q = wait_for(get, "query")["query"]
@@ -226,6 +275,52 @@ def test_the_page_session_is_the_terminal_session(served, tmp_path):
     assert stripped(mixed) == stripped(log)
 
 
+def test_a_stop_just_after_an_answer_is_final(tmp_path):
+    # The terminal line an answer prints comes once the next query's
+    # self-training has started; a stop there must not be undone by it.
+    log = tmp_path / "log.jsonl"
+    page = web.WebSession(mountain_car_session(log), ITERATIONS)
+    page.start()
+    q = wait_for(page.state, "query")["query"]
+    page.notify = lambda msg: page.stop()
+    status, out = page.answer(q["id"], "y")
+    assert status == 200 and out["duplicate"] is False
+    page.join()
+    st = page.state()
+    assert st["status"] == "stopped" and st["query"] is None and st["answers"] == 1
+    worker = page._worker
+    page.start()  # nothing starts after a stop
+    assert page._worker is worker and page.state()["status"] == "stopped"
+    assert [r["answer"] for r in records(log)[1:]] == ["y"]
+
+
+def test_the_same_answer_from_two_threads_at_once_is_logged_once(tmp_path):
+    import threading
+
+    log = tmp_path / "log.jsonl"
+    page = web.WebSession(mountain_car_session(log), ITERATIONS)
+    page.start()
+    q = wait_for(page.state, "query")["query"]
+    gate, results = threading.Barrier(2), []
+
+    def submit(answer):
+        gate.wait()
+        results.append(page.answer(q["id"], answer))
+
+    threads = [threading.Thread(target=submit, args=(a,)) for a in ("y", "n")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    page.stop()
+    page.join()
+    assert [status for status, _ in results] == [200, 200]
+    first, again = sorted((out for _, out in results), key=lambda out: out["duplicate"])
+    assert first["duplicate"] is False and again == {**first, "duplicate": True}
+    assert [r["answer"] for r in records(log)[1:]] == [first["answer"]]
+    assert page.session.done == 1
+
+
 # ----- views --------------------------------------------------------------------
 
 def test_views_retrace_the_judged_trajectory_in_physical_units(tmp_path):
@@ -273,6 +368,7 @@ def test_mountain_car_view_shows_the_car_on_its_hill(tmp_path):
 
 def test_swarm_view_shows_the_robots_where_the_physics_put_them():
     import jax
+
     from april_jax.core.policy import MLPPolicy
     from april_jax.core.rollout import rollout
 
@@ -302,16 +398,19 @@ def test_swarm_view_shows_the_robots_where_the_physics_put_them():
 
 @dataclasses.dataclass(frozen=True)
 class ReachWithView(Reach):
-    """Reach supplying its own view: named physical quantities of a state."""
+    """Reach supplying its own view (the contract's optional ``physical_view``)."""
 
-    physical_units = {"position": "m"}
-
-    def physical(self, state, params):
-        return {"position": state.x, "time left": params.horizon - state.t}
+    def physical_view(self, states, actions, params):
+        frames = np.shape(states.x)[0]
+        return envs.PhysicalView(
+            kind="series", time=envs.Series("step", "", np.arange(frames)),
+            series=(envs.Series("position", "m", states.x),
+                    envs.Series("time left", "", params.horizon - states.t)))
 
 
 def test_any_env_gets_a_generic_view_and_may_supply_its_own():
     import jax
+
     from april_jax.core.policy import MLPPolicy
     from april_jax.core.rollout import rollout
 
@@ -413,7 +512,7 @@ def test_kill_9_between_answers_then_restart_resumes(tmp_path):
 
 
 def test_bad_command_lines_name_the_parameter(tmp_path, capsys):
-    from april_jax.cli import main as cli
+    from april_jax import cli
 
     with pytest.raises(SystemExit):
         cli.main(["web", "--env", "mountain_car", "--log", str(tmp_path / "l"), "--port",
@@ -423,3 +522,66 @@ def test_bad_command_lines_name_the_parameter(tmp_path, capsys):
                      "--target", "dispersion"]) == 2
     assert "--target and --robots apply to swarm only" in capsys.readouterr().err
     assert not (tmp_path / "l").exists()
+
+
+# ----- views: the page draws the rollout's own states ----------------------------
+
+def _stepped(env, policy, theta, key, params):
+    """One trajectory stepped in Python with env.step and the rollout's key
+    schedule (trajectory key ``split(key, 1)[0]``, step t ``fold_in(·, t)``):
+    the state before every step, then the final one, and every action."""
+    import jax
+
+    k = jax.random.split(key, 1)[0]
+    state = env.reset(k, params).state
+    states, actions = [state], []
+    for t in range(env.horizon(params)):
+        inputs = env.policy_input(env.observation(state, params), params)
+        action = env.action_from_output(policy.apply(theta, inputs))
+        actions.append(np.asarray(action))
+        state = env.step(jax.random.fold_in(k, t), state, action, params).state
+        states.append(state)
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *states), \
+        np.stack(actions)
+
+
+@pytest.mark.parametrize("name", ["cancer", "mountain_car"])
+def test_view_states_are_the_states_of_a_python_loop_over_env_step(name):
+    import jax
+
+    from april_jax.core.policy import MLPPolicy
+
+    env, params = envs.make(name)
+    if name == "cancer":
+        params = dataclasses.replace(params, noise_std=0.2)  # the keys matter
+    else:
+        params = dataclasses.replace(params, max_steps=150)
+    policy = MLPPolicy.for_env(env)
+    theta, key = policy.init(jax.random.key(7)), jax.random.key(8)
+    tr = web_views.trace(env, policy, theta, key, params)
+    states, actions = _stepped(env, policy, theta, key, params)
+    assert jax.tree.structure(tr.states) == jax.tree.structure(states)
+    jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6),
+                 tr.states, states)
+    np.testing.assert_allclose(tr.actions, actions, rtol=1e-5, atol=1e-6)
+    # ... and the page's quantities are those states', frame by frame.
+    shown = ia.Shown(1, np.asarray(theta), {}, None, tr.sensorimotor, tr.valid, key)
+    v = web_views.view(env, params, policy, shown)
+    first = np.array(v["series"][0]["values"], float)
+    want = states.tumor if name == "cancer" else states.position
+    assert first.size == v["frames"] == tr.length + 1
+    np.testing.assert_allclose(first, want[:first.size], rtol=1e-4, atol=1e-5)
+
+
+def test_a_discounted_env_is_viewed_as_the_env_it_wraps():
+    import jax
+
+    from april_jax.core.policy import MLPPolicy
+
+    env, params = envs.make("cancer")
+    policy = MLPPolicy.for_env(env)
+    theta, key = policy.init(jax.random.key(3)), jax.random.key(4)
+    shown = ia.Shown(1, np.asarray(theta), {}, None, None, None, key)
+    plain = web_views.view(env, params, policy, shown)
+    wrapped = web_views.view(envs.Discounted(env, 0.9), params, policy, shown)
+    assert wrapped == plain and plain["kind"] == "cancer"

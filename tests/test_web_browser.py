@@ -33,10 +33,10 @@ if not (CHROMIUM and DRIVER):
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.common.keys import Keys  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
-
-from april_jax.person import session as ia  # noqa: E402
-from april_jax.person import web  # noqa: E402
 from test_web import ITERATIONS, mountain_car_session, records, stripped  # noqa: E402
+
+from april_jax import person as ia  # noqa: E402
+from april_jax.person import web  # noqa: E402
 
 TIMEOUT = 300
 
@@ -87,8 +87,8 @@ def _wait_query(driver, iteration):
 
 def _not_blank(png: bytes) -> float:
     """Fraction of a screenshot's pixels that differ from its most common colour."""
-    from PIL import Image
     import numpy as np
+    from PIL import Image
 
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).reshape(-1, 3)
     colours, counts = np.unique(img, axis=0, return_counts=True)

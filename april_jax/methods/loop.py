@@ -1,9 +1,9 @@
-"""The APRIL loop (SPEC §1): self-training, demonstration, ranking, record.
+"""The APRIL loop (docs/design.md §1): self-training, demonstration, ranking, record.
 
 One iteration of one run, with archive ``A`` (best demonstration ``u_best``):
 
 1. **Self-training** — :func:`april_jax.core.es.one_plus_lambda_batch` searches the
-   policy space for the θ of maximal AEUS (SPEC §3) against ``A``: each
+   policy space for the θ of maximal AEUS (docs/design.md §3) against ``A``: each
    candidate is rolled out K times (11 on a stochastic env, 1 otherwise), its
    trajectories are assigned to ``A``'s clusters (new ones are private to the
    candidate) and scored with :func:`april_jax.ranking.criteria.aeus`. The simulator
@@ -12,7 +12,7 @@ One iteration of one run, with archive ``A`` (best demonstration ``u_best``):
    trajectory's behaviour vector and new clusters join the archive.
 3. **Ranking** — the expert answers "is it better than the best so far?";
    :func:`april_jax.ranking.archive.demonstrate` adds the constraint (none for a
-   duplicate of the best, SPEC §4) and re-solves the archive's RankSVM.
+   duplicate of the best, docs/design.md §4) and re-solves the archive's RankSVM.
 4. **Record** — the true performance of the best demonstration's policy
    (:func:`april_jax.core.evaluate.evaluate`, one fixed evaluation key per run).
 
@@ -76,7 +76,7 @@ skip (the default), or a tie, both orders as RankSVM constraints."""
 
 BEST_RULES = ("last_winner", "utility")
 """Which demonstration is the best (``APRILConfig.best``): the last one the expert
-preferred (the paper, SPEC §1), or the archived one of highest learned utility."""
+preferred (the paper, docs/design.md §1), or the archived one of highest learned utility."""
 
 
 # --------------------------------------------------------------------------

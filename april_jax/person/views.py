@@ -1,24 +1,20 @@
-"""What the web page draws: a demonstration re-traced in physical units.
+"""What the web page draws: a demonstration in physical units.
 
 A :class:`~april_jax.person.session.Shown` demonstration holds what the learner
-saw: the scaled sensorimotor vectors (SPEC §2). A person wants the world
-instead — the car on its hill, a patient's months, robots on a plane — so
-:func:`trace` rolls the demonstrated policy out once more with the
-demonstration's own key, exactly as :func:`april_jax.core.rollout.rollout_jit`
-does for one trajectory (same keys, same batched policy layout), and keeps
-the physical state of every step. :func:`view` turns that into the JSON the
-page animates.
+saw: the scaled sensorimotor vectors (docs/design.md §2). A person wants the
+world instead — the car on its hill, a patient's months, robots on a plane —
+so :func:`trace` rolls the demonstrated policy out once more with the
+demonstration's own key through :func:`april_jax.core.rollout.rollout` with
+``record_states=True``: the same rollout, so the page draws the very
+trajectory the person judges. :func:`view` turns it into the JSON the page
+animates.
 
-Views, chosen by what the env offers (this module never imports ``envs``):
+What the view shows is the env's to say (this module never tests an env's name):
 
-* an env with a method ``physical(state, params) -> dict[str, scalar]`` (and
-  optionally a ``physical_units`` dict) gets those named quantities plotted
-  over time — the way for any env to supply its own view;
-* ``mountain_car``: the car on the hill curve y = sin(3x) (the potential of
-  the dynamics' ``-gravity cos(3x)`` term), position and velocity per step;
-* ``cancer``: tumour size M, toxicity W and dose D per month, death marked;
-* ``swarm``: every robot's position on the plane, with trails;
-* any other env: every sensorimotor coordinate over time (scaled to
+* an env with the contract's optional ``physical_view(states, actions,
+  params)`` (:mod:`envs.base`) supplies its scene and its quantities in
+  physical units (mountain car, cancer and the swarm do);
+* any other env gets every sensorimotor coordinate over time (scaled to
   [-1, 1]; a multi-agent env's mean over its agents).
 
 Every view also carries the scaled sensorimotor coordinates (the learner's
@@ -27,7 +23,6 @@ view, an optional panel) and a thumbnail: a few polylines in the unit square.
 
 from __future__ import annotations
 
-import functools
 import math
 from typing import Any, NamedTuple
 
@@ -35,7 +30,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.core.rollout import num_agents
+from april_jax.core.rollout import num_agents, rollout
+from envs.base import offers
 
 __all__ = ["Trace", "trace", "view", "thumbnail"]
 
@@ -43,79 +39,39 @@ _THUMB_POINTS = 48
 
 
 class Trace(NamedTuple):
-    """One trajectory in physical units.
+    """One trajectory, step by step.
 
     Attributes:
-      quantities: name -> (T + 1, ...) array: the physical quantities of the
-        state before each step, then of the state after the last one.
+      states: the env's state of every frame, NumPy leaves (T + 1, ...): the
+        state before each step, then the state after the last one.
       actions: (T, action_dim) or (T, N, action_dim) physical actions.
       sensorimotor: (T, S) or (T, N, S), as the rollout computes them.
       valid: (T,) bool, the step was taken before the trajectory ended.
       length: valid steps (the trajectory's frames are 0 … length).
     """
 
-    quantities: dict
+    states: Any
     actions: np.ndarray
     sensorimotor: np.ndarray
     valid: np.ndarray
     length: int
 
 
-def _quantities(env, state, params) -> dict:
-    """The named physical quantities of one state (inside jit)."""
-    if callable(getattr(env, "physical", None)):
-        return dict(env.physical(state, params))
-    if env.name == "mountain_car":
-        return {"position": state.position, "velocity": state.velocity}
-    if env.name == "cancer":
-        return {"tumour": state.tumor, "toxicity": state.toxicity, "alive": state.alive}
-    if env.name == "swarm":
-        return {"positions": state.physics.q.reshape(env.num_robots, 2)}
-    return {}
-
-
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _trace_jit(env, policy, theta, key, params):
-    # rollout_jit for P = K = 1, keeping each step's state and action.
-    keys = jax.random.split(key, 1)
-    agents = num_agents(env)
-    weights = policy.batch_major(jnp.repeat(theta[None, :], agents, axis=0))
-    reset = jax.vmap(lambda kk: env.reset(kk, params))
-    step = jax.vmap(lambda kk, s, a: env.step(kk, s, a, params))
-    policy_input = jax.vmap(
-        lambda o: tuple(env.policy_input(o, params)[..., i] for i in range(env.obs_dim)))
-    sensorimotor = jax.vmap(lambda o, a: env.sensorimotor(o, a, params))
-    fold_in = jax.vmap(jax.random.fold_in, in_axes=(0, None))
-    observation = jax.vmap(lambda s: env.observation(s, params))
-    is_done = jax.vmap(lambda s: env.is_done(s, params))
-    physical = jax.vmap(lambda s: _quantities(env, s, params))
-
-    def body(state, t):
-        obs = observation(state)
-        inputs = tuple(x.reshape(-1) for x in policy_input(obs))
-        action = env.action_from_output(policy.apply_batch(weights, inputs))
-        if agents > 1:
-            action = action.reshape(1, agents, -1)
-        sm = sensorimotor(obs, action)
-        live = ~is_done(state)
-        nxt = step(fold_in(keys, t), state, action)
-        return nxt.state, (physical(state), action[0], sm[0], live[0])
-
-    first = reset(keys).state
-    final, (q, actions, sm, live) = jax.lax.scan(
-        body, first, jnp.arange(env.horizon(params), dtype=jnp.int32))
-    q = jax.tree.map(lambda a, b: jnp.concatenate([a[:, 0], b], axis=0), q, physical(final))
-    return q, actions, sm, live
-
-
 def trace(env, policy, theta, key, params) -> Trace:
-    """Re-run one demonstration (policy ``theta``, rollout key ``key``) in physical units."""
-    q, actions, sm, live = _trace_jit(env, policy, jnp.asarray(theta, jnp.float32), key, params)
-    live = np.asarray(live)
-    # Done is absorbing: the valid steps are a prefix.
-    length = int(live.sum())
-    return Trace({k: np.asarray(v) for k, v in q.items()}, np.asarray(actions), np.asarray(sm),
-                 live, length)
+    """Re-run one demonstration (policy ``theta``, rollout key ``key``), keeping
+    every step's state: :func:`~april_jax.core.rollout.rollout` for one policy
+    and one trajectory, with ``record_states=True``."""
+    traj = rollout(env, policy, jnp.asarray(theta, jnp.float32)[None], key, params, 1,
+                   record_states=True)
+    one = lambda x: np.asarray(x[0, 0])  # noqa: E731
+    states = jax.tree.map(lambda s, f: np.concatenate([one(s), one(f)[None]], axis=0),
+                          traj.states, traj.final_state)
+    sm = one(traj.sensorimotor)
+    agents = num_agents(env)
+    if agents > 1:  # the rollout's T x N agent-steps, back to (T, N, S)
+        sm = sm.reshape(-1, agents, sm.shape[-1])
+    valid = one(traj.valid)[::agents]
+    return Trace(states, one(traj.actions), sm, valid, int(traj.length[0, 0]))
 
 
 def _round(values, digits: int = 5) -> list:
@@ -124,6 +80,23 @@ def _round(values, digits: int = 5) -> list:
     for v in np.asarray(values, float).ravel():
         out.append(float(f"{v:.{digits}g}") if math.isfinite(v) else None)
     return out
+
+
+def _json(value):
+    """A scene value for JSON: float arrays rounded (nested lists by the last
+    axis), integer and bool arrays as lists, dicts and lists element-wise,
+    anything else as it is."""
+    if isinstance(value, dict):
+        return {k: _json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json(v) for v in value]
+    if isinstance(value, np.ndarray):
+        if not np.issubdtype(value.dtype, np.floating):
+            return value.tolist()
+        if value.ndim <= 1:
+            return _round(value)
+        return [_json(v) for v in value]
+    return value
 
 
 def _series(name: str, unit: str, values, lo=None, hi=None) -> dict:
@@ -148,67 +121,38 @@ def _learner_series(env, tr: Trace) -> list[dict]:
 def view(env, params, policy, shown) -> dict:
     """The page's JSON for one demonstration (a :class:`~april_jax.person.session.Shown`).
 
-    Keys: ``kind`` (``mountain_car``, ``cancer``, ``swarm`` or ``series``),
-    ``frames`` (how many time points to animate), ``time`` (``label``,
-    ``unit``, ``values``: one per frame), ``series`` (named quantities, one
-    value per frame, with ``lo``/``hi`` for the axis), ``learner`` (the
-    scaled sensorimotor series, one per valid step), ``thumb`` (polylines in
-    the unit square) and per kind: ``hill`` (mountain car), ``death``
-    (cancer: the month of death or None), ``robots`` (swarm: per frame the
-    (x, y) of every robot, plus ``radius`` and ``extent``).
+    Keys: ``kind`` (the env's scene, e.g. ``mountain_car``, ``cancer``,
+    ``swarm``, or ``series``: plots only), ``frames`` (how many time points to
+    animate), ``time`` (``label``, ``unit``, ``values``: one per frame),
+    ``series`` (named quantities, one value per frame, with ``lo``/``hi`` for
+    the axis), ``learner`` (the scaled sensorimotor series, one per valid
+    step), ``thumb`` (polylines in the unit square) and the scene's own keys
+    (:class:`envs.PhysicalView` ``.scene``: ``hill`` for mountain car,
+    ``death`` for cancer — the month of death or None —, ``robots``,
+    ``radius`` and ``extent`` for the swarm).
     """
     tr = trace(env, policy, shown.theta, shown.key, params)
     n = tr.length
     frames = n + 1
-    q = {k: v[:frames] for k, v in tr.quantities.items()}
-    steps = np.arange(frames)
     out: dict[str, Any] = {"learner": _learner_series(env, tr)}
-    if callable(getattr(env, "physical", None)):
-        units = dict(getattr(env, "physical_units", {}) or {})
-        out.update(kind="series", time={"label": "step", "unit": "", "values": steps.tolist()},
-                   series=[_series(k, units.get(k, ""), np.asarray(v, float).reshape(frames, -1)
-                                   .mean(axis=1)) for k, v in q.items()])
-    elif env.name == "mountain_car":
-        lo, hi = float(params.min_position), float(params.goal_position)
-        xs = np.linspace(lo, hi, 61)
-        action = np.append(tr.actions[:n].reshape(n, -1)[:, 0], np.nan)
-        out.update(kind="mountain_car",
-                   time={"label": "step", "unit": "", "values": steps.tolist()},
-                   series=[_series("position", "", q["position"], lo, hi),
-                           _series("velocity", "", q["velocity"], -float(params.max_speed),
-                                   float(params.max_speed)),
-                           _series("acceleration", "", action, -1.0, 1.0)],
-                   hill={"x": _round(xs), "y": _round(np.sin(3.0 * xs)), "goal": hi, "min": lo})
-    elif env.name == "cancer":
-        dose = np.append(tr.actions[:n].reshape(n, -1)[:, 0], np.nan)
-        alive = np.asarray(q["alive"], bool)
-        death = int(np.argmin(alive)) if not alive.all() else None
-        top = max(1.0, float(np.nanmax(np.concatenate([q["tumour"], q["toxicity"]]))))
-        out.update(kind="cancer",
-                   time={"label": "month", "unit": "", "values": steps.tolist()},
-                   series=[_series("tumour size M", "", q["tumour"], 0.0, top),
-                           _series("toxicity W", "", q["toxicity"], 0.0, top),
-                           _series("dose D", "", dose, 0.0, 1.0)],
-                   death=death)
-    elif env.name == "swarm":
-        pos = np.asarray(q["positions"], float)  # (frames, N, 2)
-        centre = pos.mean(axis=1)
-        spread = np.linalg.norm(pos - centre[:, None], axis=-1).mean(axis=1)
-        extent = float(max(np.abs(pos).max() + float(env.radius), 1.0))
-        dt = float(env.timestep)
-        out.update(kind="swarm",
-                   time={"label": "time", "unit": "s", "values": _round(steps * dt)},
-                   series=[_series("spread (mean distance to the centroid)", "", spread, 0.0)],
-                   robots=[[_round(p) for p in frame] for frame in pos],
-                   radius=float(env.radius), extent=extent)
+    sketch = 1
+    if offers(env, "physical_view"):
+        states = jax.tree.map(lambda s: s[:frames], tr.states)
+        pv = env.physical_view(states, tr.actions[:n], params)
+        out.update(kind=pv.kind,
+                   time={"label": pv.time.name, "unit": pv.time.unit,
+                         "values": _json(np.asarray(pv.time.values))},
+                   series=[_series(s.name, s.unit, s.values, s.lo, s.hi) for s in pv.series],
+                   **_json(dict(pv.scene or {})))
+        sketch = pv.sketch
     else:
         learner = out["learner"]
         out.update(kind="series", time={"label": "step", "unit": "",
-                                        "values": steps[:max(n, 1)].tolist()},
+                                        "values": np.arange(max(n, 1)).tolist()},
                    series=learner)
         frames = max(n, 1)
     out["frames"] = frames
-    out["thumb"] = thumbnail(out, env.horizon(params))
+    out["thumb"] = thumbnail(out, env.horizon(params), sketch)
     return out
 
 
@@ -219,10 +163,15 @@ def _down(values, points: int = _THUMB_POINTS) -> np.ndarray:
     return values[np.linspace(0, values.size - 1, points).round().astype(int)]
 
 
-def thumbnail(v: dict, horizon: int) -> list[list[list[float]]]:
-    """A few polylines in the unit square (x right, y up) sketching a view."""
+def thumbnail(v: dict, horizon: int, sketch: int = 1) -> list[list[list[float]]]:
+    """A few polylines in the unit square (x right, y up) sketching a view.
+
+    A view with ``robots`` ((frames, N, 2) points on a plane of half-width
+    ``extent``) is sketched by each robot's trail; any other by its first
+    ``sketch`` series over time.
+    """
     lines = []
-    if v["kind"] == "swarm":
+    if "robots" in v:
         e = v["extent"]
         robots = np.asarray(v["robots"], float)  # (frames, N, 2)
         for i in range(robots.shape[1]):
@@ -230,8 +179,7 @@ def thumbnail(v: dict, horizon: int) -> list[list[list[float]]]:
             idx = np.linspace(0, len(path) - 1, min(len(path), 16)).round().astype(int)
             lines.append(path[idx])
     else:
-        names = {"mountain_car": 1, "cancer": 2}.get(v["kind"], 1)
-        for s in v["series"][:names]:
+        for s in v["series"][:sketch]:
             y = np.asarray([np.nan if x is None else x for x in s["values"]], float)
             y = (y - s["lo"]) / (s["hi"] - s["lo"])
             t = np.arange(y.size) / max(horizon, 1)

@@ -24,7 +24,9 @@ the session's random token (``?token=`` or the ``X-April-Token`` header),
 else 403. An answer names its query: the open query's id applies it (its log
 line is written and fsynced before the response); an id already answered
 returns that first answer's result and writes nothing; any other id gets 409;
-a malformed body gets 400 with a message. No request names a file: the page's
+a malformed body gets 400 with a message, and so does a body over 4,096 bytes,
+refused by its Content-Length or as soon as reading passes the cap (it is
+never read in full). No request names a file: the page's
 three files are fixed routes. The query id is ``ITERATION-CANDIDATE`` (the
 candidate is a hash of θ), so the same query has the same id after a restart.
 """
@@ -40,10 +42,12 @@ import secrets
 import threading
 import time
 import traceback
-from typing import Callable
+from collections.abc import Callable
 
-from april_jax.person import session as ia
 from april_jax.person import views as web_views
+from april_jax.person.log import ANSWERS
+from april_jax.person.replay import summarise
+from april_jax.person.session import Query, Session, Shown, fitness_calls
 
 __all__ = ["WebSession", "make_app", "serve"]
 
@@ -72,7 +76,7 @@ class WebSession:
       notify: a callable for lines to the terminal.
     """
 
-    def __init__(self, session: ia.Session, iterations: int,
+    def __init__(self, session: Session, iterations: int,
                  notify: Callable[[str], None] | None = None):
         if iterations > session.capacity:
             raise ValueError(f"WebSession: iterations must be <= the archive's capacity "
@@ -84,8 +88,8 @@ class WebSession:
         self._changed = threading.Condition(self._lock)
         self._status = "training"
         self._version = 0
-        self._progress = (0, ia._fitness_calls(session.method))
-        self._query: ia.Query | None = None
+        self._progress = (0, fitness_calls(session.method))
+        self._query: Query | None = None
         self._views: dict[str, dict] = {}
         self._shown_at = 0.0
         self._error: str | None = None
@@ -95,10 +99,18 @@ class WebSession:
     # ----- the worker
 
     def start(self) -> None:
-        """Build the history's thumbnails, then self-train the first query (in a thread)."""
-        self._spawn()
+        """Build the history's thumbnails, then self-train the first query (in a thread).
+
+        Nothing starts once the session is stopped.
+        """
+        with self._lock:
+            self._spawn()
 
     def _spawn(self) -> None:
+        """Start the worker, unless stopped (call with the lock held, so that a
+        :meth:`stop` comes before the check or after the worker has started)."""
+        if self._status == "stopped":
+            return
         self._worker = threading.Thread(target=self._work, name="april-web-query", daemon=True)
         self._worker.start()
 
@@ -115,19 +127,24 @@ class WebSession:
                 announce("april web: waiting for the running self-training to end")
             w.join()
 
-    def _view(self, shown: ia.Shown) -> dict:
+    def _view(self, shown: Shown) -> dict:
         key = query_id(shown.iteration, shown.candidate)
         if key not in self._views:
             s = self.session
             self._views[key] = web_views.view(s.env, s.params, s.method.policy, shown)
         return self._views[key]
 
-    def _set(self, **fields) -> None:
+    def _set(self, **fields) -> bool:
+        """Set fields of the state and tell the waiters → False, changing
+        nothing, once the session is stopped (a stop is final)."""
         with self._changed:
+            if self._status == "stopped":
+                return False
             for k, v in fields.items():
                 setattr(self, "_" + k, v)
             self._version += 1
             self._changed.notify_all()
+            return True
 
     def _work(self) -> None:
         s = self.session
@@ -137,7 +154,8 @@ class WebSession:
             if s.done >= self.iterations:
                 self._finish()
                 return
-            self._set(status="training", progress=(0, self._progress[1]))
+            if not self._set(status="training", progress=(0, self._progress[1])):
+                return  # stopped before it began
             q = s.query(progress=lambda done, total: self._set(progress=(done, total)))
             q = dataclasses.replace(q, total=self.iterations)
             self._view(q.new)
@@ -154,7 +172,7 @@ class WebSession:
             self._set(status="error", error=f"{type(err).__name__}: {err}")
 
     def _finish(self) -> None:
-        summary = ia.summarise(self.session).summary()
+        summary = summarise(self.session).summary()
         self.notify(f"session complete: {self.session.done} answers in {self.session.log}\n"
                     + summary)
         self._set(status="done", query=None, summary=summary)
@@ -165,7 +183,7 @@ class WebSession:
         return {query_id(r["iteration"], r["candidate"]): r for r in self.session.answers
                 if "candidate" in r}
 
-    def _shown_json(self, shown: ia.Shown) -> dict:
+    def _shown_json(self, shown: Shown) -> dict:
         return {"iteration": shown.iteration, "candidate": shown.candidate,
                 "outcome": shown.outcome, "steps": shown.steps, "view": self._view(shown)}
 
@@ -213,7 +231,14 @@ class WebSession:
 
         200 with ``duplicate: false`` when applied (its log line fsynced),
         200 with ``duplicate: true`` and the first answer when ``qid`` was
-        answered before (nothing written), 409 for any other id.
+        answered before (nothing written), 409 for any other id. The answer
+        and the next query's self-training start under one lock hold, so
+        answers from several threads apply once, and a :meth:`stop` is never
+        undone by the next query.
+
+        Raises:
+          OSError: the log could not be written; nothing changed and the
+            query is still open.
         """
         with self._lock:
             first = self._answered().get(qid)
@@ -231,9 +256,9 @@ class WebSession:
             self._status = "training"
             self._version += 1
             self._changed.notify_all()
+            self._spawn()
         self.notify(f"answer {rec['iteration']}/{self.iterations}: {answer} "
                     f"(saved in {self.session.log})")
-        self._spawn()
         return 200, _result(rec, duplicate=False, answers=self.session.done)
 
     def stop(self) -> dict:
@@ -295,6 +320,22 @@ class _TokenGate:
         return await self.app(scope, receive, send_with_headers)
 
 
+async def _read_capped(request) -> bytes | None:
+    """The request's body, or None as soon as it is known to exceed :data:`MAX_BODY`
+    bytes: from its Content-Length before reading anything, else while reading
+    (a chunked body, or one longer than it said), so no more than ``MAX_BODY``
+    bytes and one chunk are ever held."""
+    length = request.headers.get("content-length")
+    if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
+        return None
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > MAX_BODY:
+            return None
+    return bytes(body)
+
+
 def make_app(web: WebSession, token: str):
     """The Starlette application serving ``web`` behind ``token``."""
     from starlette.applications import Starlette
@@ -335,9 +376,10 @@ def make_app(web: WebSession, token: str):
         return JSONResponse({"error": message}, status_code=400)
 
     async def answer(request):
-        body = await request.body()
-        if len(body) > MAX_BODY:
-            return bad(f"the body has {len(body)} bytes; an answer has at most {MAX_BODY}")
+        body = await _read_capped(request)
+        if body is None:
+            return bad(f"the body has more than {MAX_BODY} bytes; an answer has at most "
+                       f"{MAX_BODY}")
         try:
             data = json.loads(body.decode("utf-8"))
         except (UnicodeDecodeError, ValueError) as err:
@@ -352,8 +394,8 @@ def make_app(web: WebSession, token: str):
         qid, ans = data.get("id"), data.get("answer")
         if not isinstance(qid, str) or not qid:
             return bad(f"id must be the query's id (a non-empty string), got {qid!r}")
-        if ans not in ia.ANSWERS:
-            return bad(f"answer must be one of {', '.join(ia.ANSWERS)} (y: new is better, "
+        if ans not in ANSWERS:
+            return bad(f"answer must be one of {', '.join(ANSWERS)} (y: new is better, "
                        f"n: best is better, e: equally good, s: can't tell), got {ans!r}")
         status, out = await run_in_threadpool(web.answer, qid, ans)
         return JSONResponse(out, status_code=status)

@@ -1,0 +1,96 @@
+"""Every random stream of an APRIL run, derived from the run's key in one place.
+
+The batched loop (:mod:`april_jax.methods.loop`), the session of a person
+(:mod:`april_jax.person.session`) and the replay of its log all derive their
+keys here, so that a session is run 0 of the batched run and a log replays bit
+for bit (docs/design.md §1). Three derivations, each the only one of its kind:
+
+* :func:`runs` — the runs of a batch: run r's key is ``runs(key, R)[r]``,
+  which does not depend on R (JAX's partitionable threefry);
+* :func:`start` — iteration 0 of a run, from the run's key: θ0, the first
+  demonstration, the evaluations of the run, and the key of query 1;
+* :func:`streams` — one query, from the run's key at that query: the
+  self-training, the demonstration, the emulated expert, Thompson's
+  posterior draw, and the run's key at the next query.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+
+from april_jax._checks import check_int
+
+__all__ = ["Start", "Streams", "runs", "start", "streams"]
+
+
+def runs(key: jax.Array, n: int) -> jax.Array:
+    """The keys of ``n`` runs of a batch, (n,): ``split(key, n)``.
+
+    Raises:
+      ValueError: ``n`` is not an integer >= 1.
+    """
+    check_int("n", n, 1, "keys.runs")
+    return jax.random.split(key, n)
+
+
+class Start(NamedTuple):
+    """The keys of a run's iteration 0 (:func:`start`).
+
+    Attributes:
+      theta: θ0 ~ N(0, I), the first demonstrated policy.
+      demo: the rollout of the first demonstration.
+      eval: every recorded evaluation of the run's best policy (fixed for the run).
+      run: the run's key at query 1 (what :func:`streams` takes).
+    """
+
+    theta: jax.Array
+    demo: jax.Array
+    eval: jax.Array
+    run: jax.Array
+
+
+def start(key: jax.Array) -> Start:
+    """The keys of a run's iteration 0 from the run's key: ``split(key, 4)``."""
+    theta, demo, eval_, run = jax.random.split(key, 4)
+    return Start(theta=theta, demo=demo, eval=eval_, run=run)
+
+
+class Streams(NamedTuple):
+    """The keys of one query (:func:`streams`).
+
+    Attributes:
+      next: the run's key at the next query (a skip moves on to it too).
+      es: the self-training search (the (1+λ)-ES or CMA-ES).
+      demo: the rollout of the demonstration shown to the expert.
+      expert: the emulated expert's answer, ``fold_in(key, 1)``.
+      draw: Thompson sampling's posterior draw, ``fold_in(es, 21)``, fixed for
+        the whole search (``criterion="thompson"``).
+
+    Known and kept: ``expert`` equals ``es`` (``fold_in(key, 1)`` is
+    ``split(key, 3)[1]`` under partitionable threefry), so a noisy expert's
+    coin is correlated with the search's draws. Separating them moves every
+    number of every run; that is issue 27's change, not this module's.
+    """
+
+    next: jax.Array
+    es: jax.Array
+    demo: jax.Array
+    expert: jax.Array
+    draw: jax.Array
+
+
+def streams(key: jax.Array) -> Streams:
+    """The keys of one query from the run's key at that query.
+
+    Args:
+      key: one run's key (a scalar key; ``vmap`` it over runs).
+
+    Returns:
+      :class:`Streams`: ``next, es, demo = split(key, 3)``,
+      ``expert = fold_in(key, 1)``, ``draw = fold_in(es, 21)``.
+    """
+    nxt, es, demo = jax.random.split(key, 3)
+    return Streams(next=nxt, es=es, demo=demo, expert=jax.random.fold_in(key, 1),
+                   draw=jax.random.fold_in(es, 21))
