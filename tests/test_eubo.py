@@ -245,7 +245,7 @@ def test_thompson_draw_is_fixed_within_a_search():
     state = jax.jit(method.init, static_argnums=2)(jax.random.key(4), PARAMS, 2)
     thetas = jax.vmap(lambda k: POLICY.init(k, (5,)))(jax.random.split(jax.random.key(1), 2))
     draw = jax.random.split(jax.random.key(7), 2)
-    fit = method._fitness(state.archive, PARAMS, draw)
+    fit = method.fitness(state.archive, PARAMS, draw)
     a, _ = fit(thetas, jax.random.split(jax.random.key(2), 2))
     b, _ = fit(thetas, jax.random.split(jax.random.key(3), 2))  # other generation keys
     np.testing.assert_array_equal(a, b)  # Reach is deterministic: only the draw could differ
@@ -253,13 +253,13 @@ def test_thompson_draw_is_fixed_within_a_search():
     # and one draw key give the same values; another draw key other values.
     same = jax.tree.map(lambda x: x[:1].repeat(2, 0), state.archive)
     th = thetas[:1].repeat(2, 0)
-    c, _ = method._fitness(same, PARAMS, jnp.stack([draw[0], draw[0]]))(
+    c, _ = method.fitness(same, PARAMS, jnp.stack([draw[0], draw[0]]))(
         th, jax.random.split(jax.random.key(2), 2))
     np.testing.assert_array_equal(c[0], c[1])
-    d, _ = method._fitness(same, PARAMS, draw)(th, jax.random.split(jax.random.key(2), 2))
+    d, _ = method.fitness(same, PARAMS, draw)(th, jax.random.split(jax.random.key(2), 2))
     assert not np.array_equal(d[0], d[1])
     with pytest.raises(ValueError, match="draw_keys"):
-        method._fitness(state.archive, PARAMS)
+        method.fitness(state.archive, PARAMS)
 
 
 @pytest.mark.parametrize("criterion", ["eubo", "thompson"])

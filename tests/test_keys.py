@@ -108,14 +108,14 @@ def test_the_loops_proposal_draws_the_query_streams(monkeypatch):
         record("es", k_es)
         return search(fitness, best, k_es, *args, **kw)
 
-    fitness = APRILMethod._fitness
+    fitness = APRILMethod.fitness
 
     def recording_fitness(self, arch, params, draw_keys=None):
         record("draw", draw_keys)
         return fitness(self, arch, params, draw_keys)
 
     monkeypatch.setattr(loop, "one_plus_lambda_batch", recording_search)
-    monkeypatch.setattr(APRILMethod, "_fitness", recording_fitness)
+    monkeypatch.setattr(APRILMethod, "fitness", recording_fitness)
     proposal = jax.block_until_ready(jax.jit(lambda s: method.propose(s, params))(state))
     streams = jax.vmap(keys.streams)(state.key)
     np.testing.assert_array_equal(seen["es"], _data(streams.es))

@@ -61,7 +61,7 @@ def test_es_ties_accepted_vs_strict_on_a_flat_function():
     # Ties: every offspring succeeds, the parent moves, sigma grows by 1/c per generation.
     np.testing.assert_array_equal(ties.accepted, [g, g])
     np.testing.assert_allclose(ties.sigma, 0.5 / 0.85 ** g, rtol=1e-5)
-    # Strict: nothing succeeds, nothing moves, sigma shrinks (SPEC §4's collapse).
+    # Strict: nothing succeeds, nothing moves, sigma shrinks (docs/design.md §4's collapse).
     np.testing.assert_array_equal(strict.accepted, [0, 0])
     np.testing.assert_allclose(strict.sigma, 0.5 * 0.85 ** g, rtol=1e-5)
     np.testing.assert_array_equal(strict.parents[0], np.zeros(3))
@@ -197,7 +197,7 @@ def test_health_counts_are_zero_on_a_healthy_run(six_runs):
 
 
 def test_nonfinite_trajectories_are_counted():
-    from april_jax.methods.loop import _nonfinite
+    from april_jax.methods.selftraining import nonfinite_count as _nonfinite
     sm = jnp.zeros((3, 4, 2)).at[1, 2, 0].set(jnp.nan).at[2, 3, 1].set(jnp.inf)
     valid = jnp.ones((3, 4), bool).at[2, 3].set(False)  # the inf is past the end
     assert int(_nonfinite(sm, valid)) == 1
@@ -319,7 +319,7 @@ print("ok", one.value[:, -1])
 
 
 def test_cmaes_as_the_self_training_optimiser():
-    """SPEC §4's ablation runs through the same loop and still learns."""
+    """docs/design.md §4's ablation runs through the same loop and still learns."""
     res = _run(3, config=APRILConfig(optimizer="cmaes", es=ESConfig(budget=62)))
     assert res.value.shape == (3, QUERIES) and np.all(np.isfinite(res.value))
     np.testing.assert_array_equal(res.state.archive.ranking.count, QUERIES + 1)

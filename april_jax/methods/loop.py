@@ -38,22 +38,23 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from april_jax.ranking import archive as archive_lib
-from april_jax.ranking import criteria
-from april_jax.ranking import ranksvm
-from april_jax._checks import check_bool, check_choice, check_real, pytree_dataclass
 from april_jax._checks import check_int as _int
+from april_jax._checks import pytree_dataclass
 from april_jax.core import keys as keys_lib
 from april_jax.core.behaviour import Behaviour
 from april_jax.core.behaviour import behaviour_batch_unchecked as _behaviour_batch_jit
 from april_jax.core.behaviour import behaviour_unchecked as _behaviour_jit
-from april_jax.core.clusters import DEFAULT_CAPACITY, DEFAULT_EPS, default_private_capacity
-from april_jax.core.es import ESConfig, one_plus_lambda_batch
+from april_jax.core.clusters import default_private_capacity
+from april_jax.core.es import one_plus_lambda_batch
 from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import check_env, rollout_jit
-from april_jax.methods.experts import (EQUAL, SKIP, YES, EmulatedExpert, answer_code,
-                                       check_answers, check_expert)
+from april_jax.methods import selftraining
+from april_jax.methods.config import BEST_RULES, CRITERIA, EQUAL_RULES, APRILConfig
+from april_jax.methods.experts import EQUAL, SKIP, YES, EmulatedExpert, answer_code, check_answers, check_expert
+from april_jax.methods.selftraining import nonfinite_count
+from april_jax.ranking import archive as archive_lib
+from april_jax.ranking import bayes
 
 __all__ = [
     "APRILConfig",
@@ -64,157 +65,6 @@ __all__ = [
     "CRITERIA",
     "EQUAL_RULES",
 ]
-
-CRITERIA = ("aeus", "eubo", "thompson", "utility")
-"""Self-training criteria: AEUS (the paper), EUBO or Thompson sampling on a Laplace
-posterior (issue 21, :mod:`april_jax.ranking.bayes`), or the plain utility J_t (PPL, the ablation)."""
-
-EQUAL_RULES = ("skip", "tie")
-"""What APRIL does with an "equal" answer (``APRILConfig.equal``): nothing, like a
-skip (the default), or a tie, both orders as RankSVM constraints."""
-
-
-BEST_RULES = ("last_winner", "utility")
-"""Which demonstration is the best (``APRILConfig.best``): the last one the expert
-preferred (the paper, docs/design.md §1), or the archived one of highest learned utility."""
-
-
-# --------------------------------------------------------------------------
-# Configuration and state
-# --------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class APRILConfig:
-    """Settings of an APRIL run (hashable: a static jit argument).
-
-    Defaults follow docs/design.md §2–§4; the measurements behind the
-    defaults that are this project's choice are in docs/deviations.md
-    ("Measurements behind the defaults").
-
-    Attributes:
-      es: the self-training (1+λ)-ES (budget 200, λ = 10, 1 restart; σ0 by the
-        policy's dimension, 0.5 on mountain car and 5.36 on cancer).
-      criterion: ``"aeus"`` (the paper), ``"eubo"``, ``"thompson"`` or
-        ``"utility"`` (greedy J_t, ablation). ``"eubo"`` and ``"thompson"``
-        fit :func:`april_jax.ranking.bayes.laplace` (its default settings) to the
-        archive once per query: ``"eubo"`` ranks candidates by
-        ``EUBOValue.log_improvement``, the log of EUBO minus its
-        candidate-independent part (the same order as EUBO, without float
-        underflow far below the best; the recorded ``fitness`` is in these
-        units); ``"thompson"`` by ``⟨w̃, u⟩`` for one posterior draw per run
-        per query, shared by the whole self-training search. Its key is
-        ``fold_in(k_es, 21)``, ``k_es`` the run's self-training key of the
-        query, so it is fixed within a search, differs between runs and
-        queries (a skip included), and is reproduced by the same seed.
-      C: RankSVM soft-margin weight (100).
-      eps: ε of the sensorimotor clusters (0.5).
-      num_trajectories: K per self-training candidate; None = 11 for a
-        stochastic env, 1 for a deterministic one (docs/design.md §3).
-      cluster_capacity: K_max, the archive's shared clusters (128).
-      private_capacity: private cluster slots per candidate trajectory; None =
-        ``min(64, horizon)``.
-      eval_rollouts: rollouts of the recorded true performance; None = 100 on
-        a stochastic env, 1 otherwise (docs/design.md §5).
-      solver: the RankSVM solver's static settings
-        (:class:`april_jax.ranking.ranksvm.SolverConfig`). The loop's default
-        gives up FISTA on a problem whose duality gap has not halved in 500
-        steps (``patience``; the solver's own default is 4000) and hands it to
-        the exact active-set finish (``finish_rounds``). Solves left
-        unconverged are counted (``unconverged`` in
-        :meth:`APRILMethod.health` and the results' health CSV).
-      aeus_chunk, aeus_method: how AEUS batches its problems (see
-        :func:`april_jax.ranking.criteria.aeus`); the work queue (default) keeps one
-        slow problem from holding up a whole chunk.
-      aeus_dedup: solve each distinct candidate behaviour vector once (same
-        values; see :func:`april_jax.ranking.criteria.aeus`).
-      aeus_warm: the pair problems' warm start, ``"archive"`` (default:
-        FISTA from the archive's solution) or ``"path"`` (the active-set
-        path, then FISTA where its point fails the gap test; with
-        ``aeus_method="queue"``). Same values up to the solver's tolerance.
-      aeus_runs: ``"map"`` (default): the runs' RankSVM problems are solved
-        one run after the other (``lax.map``), each run's work queue alone;
-        ``"vmap"``: all runs' queues in one batched loop, which runs until
-        the slowest problem of any run stops. Same values.
-      terminal_cluster: behaviour vectors normalised over the horizon, with
-        the steps after death or the goal in one reserved cluster (the
-        ablation of docs/design.md §5;
-        :func:`april_jax.ranking.archive.with_terminal`).
-      common_random_numbers: the candidates of one self-training call share
-        their K trajectory keys (the same deaths and noise for every
-        candidate of a fitness call); off by default.
-      best: which demonstration is the best, compared with each new one and
-        the start of self-training: ``"last_winner"`` (the paper: a
-        demonstration the expert prefers becomes the best) or ``"utility"``
-        (after every answer, the archived demonstration of highest learned
-        utility ⟨w, u⟩, :func:`april_jax.ranking.archive.utility_best`, so the
-        RankSVM's soft margin can outvote a single wrong answer).
-      equal: what an "equal" answer (:data:`EQUAL`, from a teacher with an
-        ``equal`` threshold or a person's ``e``) does: ``"skip"`` (default: no
-        constraint, the demonstration is not archived, like a skip) or
-        ``"tie"`` (the demonstration is archived with both orders against the
-        best as constraints, ``u_new ≻ u_best`` and ``u_best ≻ u_new``, whose
-        hinges together are flat while ``|⟨w, u_new − u_best⟩| ≤ 1`` and push
-        the utility difference back inside that band; the archive gets room
-        for two constraints per query). A skip (:data:`SKIP`) never adds anything.
-      optimizer: ``"es"`` (the (1+λ)-ES of ``es``, docs/design.md §4) or
-        ``"cmaes"`` (the ablation of docs/design.md §4: CMA-ES with its default
-        λ and σ0 = ``es.sigma0``, started at the best demonstration's θ,
-        ``es.budget // λ`` generations ranked by AEUS; the proposal is the
-        best candidate it evaluated).
-
-    Raises:
-      TypeError: a setting of the wrong type (a bool or a string for a
-        number, a number for a bool, ``es`` or ``solver`` not their config).
-      ValueError: a setting out of its range or not one of its named choices.
-
-    References:
-      Akrour, Schoenauer & Sebag (2012), APRIL: paper §2.2 (the loop, problem
-      (P)) and §3.2 (AEUS, Eq. (ct)); docs/design.md §1–§4;
-      docs/deviations.md.
-    """
-
-    es: ESConfig = ESConfig()
-    criterion: str = "aeus"
-    C: float = 100.0
-    eps: float = DEFAULT_EPS
-    num_trajectories: int | None = None
-    cluster_capacity: int = DEFAULT_CAPACITY
-    private_capacity: int | None = None
-    eval_rollouts: int | None = None
-    solver: ranksvm.SolverConfig = ranksvm.SolverConfig(patience=500)
-    aeus_chunk: int = 44
-    aeus_method: str = "queue"
-    aeus_dedup: bool = True
-    aeus_warm: str = "archive"
-    aeus_runs: str = "map"
-    terminal_cluster: bool = False
-    common_random_numbers: bool = False
-    optimizer: str = "es"
-    best: str = "last_winner"
-    equal: str = "skip"
-
-    def __post_init__(self):
-        where = "APRILConfig"
-        if not isinstance(self.es, ESConfig):
-            raise TypeError(f"{where}: es must be an ESConfig, got {self.es!r}")
-        if not isinstance(self.solver, ranksvm.SolverConfig):
-            raise TypeError(f"{where}: solver must be a ranksvm.SolverConfig, got {self.solver!r}")
-        for name in ("C", "eps"):
-            check_real(name, getattr(self, name), where, low=0.0, high=float("inf"),
-                       low_open=True, high_open=True)
-        _int("num_trajectories", self.num_trajectories, 1, where, allow_none=True)
-        _int("cluster_capacity", self.cluster_capacity, 1, where)
-        _int("private_capacity", self.private_capacity, 1, where, allow_none=True)
-        _int("eval_rollouts", self.eval_rollouts, 1, where, allow_none=True)
-        _int("aeus_chunk", self.aeus_chunk, 1, where)
-        for name in ("aeus_dedup", "terminal_cluster", "common_random_numbers"):
-            check_bool(name, getattr(self, name), where)
-        for name, choices in (("criterion", CRITERIA), ("best", BEST_RULES),
-                              ("equal", EQUAL_RULES), ("optimizer", ("es", "cmaes")),
-                              ("aeus_runs", ("map", "vmap")), ("aeus_method", ("chunked", "queue")),
-                              ("aeus_warm", ranksvm.WARM_STARTS)):
-            check_choice(name, getattr(self, name), choices, where)
-
 
 @pytree_dataclass
 class APRILState:
@@ -276,12 +126,6 @@ class Proposal(NamedTuple):
     chain: jax.Array
     key: jax.Array
     nonfinite: jax.Array
-
-
-def _nonfinite(sm, valid):
-    """Trajectories with a non-finite sensorimotor value on a valid step: (..., T, S) → (...) summed."""
-    bad = jnp.any(~jnp.isfinite(sm) & valid[..., None], axis=(-2, -1))
-    return jnp.sum(bad, dtype=jnp.int32)
 
 
 def _index0(tree):
@@ -369,7 +213,18 @@ class APRILMethod:
         return fn(clusters.centres, clusters.count, sm, valid, eps,
                   private_capacity=self.private_capacity(params), method="fast")
 
-    def _demonstrate_one(self, clusters, theta, key, params):
+    def demonstrate(self, clusters, theta, key, params):
+        """Run θ once (one run, unbatched) and place its trajectory among ``clusters``.
+
+        Args:
+          clusters: the run's archive clusters.
+          theta: (n,) the policy.
+          key: the demonstration's key.
+          params: the env's params.
+
+        Returns:
+          ``(behaviour, outcome, sensorimotor (T, S), valid (T,))``.
+        """
         traj = rollout_jit(self.env, self.policy, theta[None, :], key, params, 1, False, None)
         sm, valid = traj.sensorimotor[0, 0], traj.valid[0, 0]
         beh = self._behaviour(clusters, sm, valid, params, batched=False)
@@ -383,7 +238,7 @@ class APRILMethod:
                                         self.config.cluster_capacity, env.sensorimotor_dim,
                                         terminal=self.config.terminal_cluster, rows=rows)
         theta = self.policy.init(k_theta)
-        beh, outcome, sm, valid = self._demonstrate_one(arch.clusters, theta, k_demo, params)
+        beh, outcome, sm, valid = self.demonstrate(arch.clusters, theta, k_demo, params)
         arch = archive_lib.demonstrate(arch, theta, beh, jnp.bool_(True), self.config.C,
                                        self.config.solver, self._terminal_horizon(params))
         chains = self.config.es.chains
@@ -393,26 +248,40 @@ class APRILMethod:
             archive=arch, best_outcome=outcome, outcomes=outcomes, key=k_run, eval_key=k_eval,
             queries=jnp.int32(0), fitness=jnp.float32(0.0),
             sigma=jnp.zeros((chains,), jnp.float32), unconverged=jnp.int32(0),
-            nonfinite=_nonfinite(sm, valid))
+            nonfinite=nonfinite_count(sm, valid))
 
-    def _fitness(self, arch, params, draw_keys=None):
-        """The batched self-training criterion: thetas (R, M, n), keys (R,) → (R, M).
+    def fitness(self, arch, params, draw_keys=None):
+        """The batched self-training criterion of ``config.criterion``
+        (:data:`april_jax.methods.selftraining.CRITERIA`).
 
-        ``draw_keys`` (R,): each run's key of Thompson's posterior draw, fixed
-        for the whole search (``criterion="thompson"`` only)."""
+        A subclass may wrap it (the person session's progress report does).
+
+        Args:
+          arch: the runs' batched archives.
+          params: the env's params.
+          draw_keys: (R,) each run's key of Thompson's posterior draw, fixed for the
+            whole search (``criterion="thompson"`` only).
+
+        Returns:
+          ``fitness(thetas (R, M, n), keys (R,)) -> (values (R, M), aux (R, 2))``, aux
+          the counts (unconverged solver problems, non-finite trajectories) per run.
+
+        Raises:
+          ValueError: ``criterion="thompson"`` without ``draw_keys``.
+        """
         k = self.num_trajectories
         cfg = self.config
-        if cfg.criterion in ("eubo", "thompson"):
-            from april_jax.ranking import bayes
-
+        crit = selftraining.CRITERIA[cfg.criterion]
+        posterior = None
+        if crit.posterior:
             # Once per query, outside the search: the posterior and (Thompson)
             # each run's draw key, fixed for the whole search.
             # One run at a time: a vmapped (batched) Cholesky inside shard_map can
             # stall on two host devices (as the eigendecomposition of CMA-ES did).
             posterior = jax.lax.map(bayes.laplace, arch.ranking)
-            if cfg.criterion == "thompson" and draw_keys is None:
-                raise ValueError("APRILMethod._fitness: criterion 'thompson' needs draw_keys, "
-                                 "one key per run for the search's posterior draw")
+        if crit.draw and draw_keys is None:
+            raise ValueError(f"APRILMethod.fitness: criterion {cfg.criterion!r} needs draw_keys, "
+                             "one key per run for the search's posterior draw")
 
         def fitness(thetas, keys):
             crn = cfg.common_random_numbers
@@ -420,76 +289,15 @@ class APRILMethod:
                                                        crn, None))(thetas, keys)
             beh = jax.vmap(lambda c, sm, v: self._behaviour(c, sm, v, params, batched=True))(
                 arch.clusters, traj.sensorimotor, traj.valid)
-            bad = jax.vmap(_nonfinite)(traj.sensorimotor, traj.valid)  # (R,)
+            bad = jax.vmap(nonfinite_count)(traj.sensorimotor, traj.valid)  # (R,)
             u = beh.u
             if cfg.terminal_cluster:
                 u = archive_lib.with_terminal(u, beh.n_valid, self.env.horizon(params),
                                               cfg.cluster_capacity)
-            zero = jnp.zeros(u.shape[0], jnp.int32)
-            if cfg.criterion == "utility":
-                return jax.vmap(criteria.utility)(arch.ranking, u), jnp.stack([zero, bad], -1)
-            if cfg.criterion == "eubo":
-                val = jax.vmap(lambda r, uu, p: bayes.eubo(r, uu, posterior=p))(
-                    arch.ranking, u, posterior)
-                return val.log_improvement, jnp.stack([zero, bad], -1)
-            if cfg.criterion == "thompson":
-                val = jax.vmap(lambda r, uu, kk, p: bayes.thompson(r, uu, kk, posterior=p))(
-                    arch.ranking, u, draw_keys, posterior)
-                return val, jnp.stack([zero, bad], -1)
-
-            def one(args):
-                val = criteria.aeus(args[0], args[1], cfg.C, cfg.solver, chunk=cfg.aeus_chunk,
-                                    method=cfg.aeus_method, dedup=cfg.aeus_dedup, warm=cfg.aeus_warm)
-                return val.value, jnp.sum(~val.converged, dtype=jnp.int32)
-
-            # Each run's solver loop alone: vmapped, every step would wait for
-            # the slowest of all runs' problems (2-3x slower on cancer).
-            if cfg.aeus_runs == "map":
-                value, unconv = jax.lax.map(one, (arch.ranking, u))
-            else:
-                value, unconv = jax.vmap(one)((arch.ranking, u))
-            return value, jnp.stack([unconv, bad], -1)  # aux: (R, 2) counts
+            value, unconverged = crit.value(cfg, arch.ranking, u, posterior, draw_keys)
+            return value, jnp.stack([unconverged, bad], -1)  # aux: (R, 2) counts
 
         return fitness
-
-    def _cmaes_search(self, fitness, best, keys):
-        """CMA-ES as the self-training optimiser (ablation), batched over runs."""
-        from april_jax.methods import cmaes
-        from april_jax.core.es import ESResult
-
-        n_runs, n = best.shape
-        ccfg = cmaes.CMAESConfig(n)
-        lam = ccfg.popsize
-        gens = max(1, self.config.es.budget // lam)
-        state = jax.vmap(lambda m: cmaes.init(m, self.config.es.sigma0_for(best.shape[-1]), ccfg))(best)
-
-        def generation(carry, ks):
-            st, top, top_f, aux = carry
-            k_ask, k_fit = ks[:, 0], ks[:, 1]
-            cand = jax.vmap(lambda s_, k_: cmaes.ask(s_, k_, ccfg))(st, k_ask)
-            f, a = fitness(cand, k_fit)
-            f = jnp.where(jnp.isnan(f), -jnp.inf, f)
-            ranks = jax.vmap(lambda x: cmaes.ranks_from_fitness(-x))(f)
-            # One run at a time: a vmapped (batched) eigendecomposition inside
-            # shard_map stalled on two host devices.
-            st = jax.lax.map(lambda x: cmaes.tell(x[0], x[1], x[2], ccfg), (st, cand, ranks))
-            i = jnp.argmax(f, axis=1)
-            f_i = jnp.take_along_axis(f, i[:, None], axis=1)[:, 0]
-            c_i = jnp.take_along_axis(cand, i[:, None, None], axis=1)[:, 0]
-            better = f_i > top_f
-            top = jnp.where(better[:, None], c_i, top)
-            top_f = jnp.where(better, f_i, top_f)
-            return (st, top, top_f, aux + a), None
-
-        ks = jax.vmap(lambda k: jax.random.split(k, (gens, 2)))(keys)  # (R, gens, 2)
-        init = (state, best, jnp.full((n_runs,), -jnp.inf, jnp.float32),
-                jnp.zeros((n_runs, 2), jnp.int32))
-        (st, top, top_f, aux), _ = jax.lax.scan(generation, init, jnp.swapaxes(ks, 0, 1))
-        chains = self.config.es.chains
-        return ESResult(theta=top, fitness=top_f, chain=jnp.zeros((n_runs,), jnp.int32),
-                        sigma=jnp.broadcast_to(st.sigma[:, None], (n_runs, chains)),
-                        accepted=jnp.zeros((n_runs, chains), jnp.int32), parents=None,
-                        parent_fitness=None, aux=aux)
 
     def _propose_batch(self, state: APRILState, params) -> Proposal:
         arch = state.archive
@@ -499,17 +307,17 @@ class APRILMethod:
         draw_keys = None
         if self.config.criterion == "thompson":
             draw_keys = streams.draw
-        fitness = self._fitness(arch, params, draw_keys)
+        fitness = self.fitness(arch, params, draw_keys)
         if self.config.optimizer == "cmaes":
-            es = self._cmaes_search(fitness, best, k_es)
+            es = selftraining.cmaes_search(fitness, best, k_es, self.config.es)
         else:
             es = one_plus_lambda_batch(fitness, best, k_es, self.config.es, has_aux=True)
-        beh, outcome, sm, valid = jax.vmap(self._demonstrate_one, in_axes=(0, 0, 0, None))(
+        beh, outcome, sm, valid = jax.vmap(self.demonstrate, in_axes=(0, 0, 0, None))(
             arch.clusters, es.theta, k_demo, params)
         return Proposal(theta=es.theta, behaviour=beh, outcome=outcome, trajectory_sm=sm,
                         trajectory_valid=valid, fitness=es.fitness, sigma=es.sigma,
                         unconverged=es.aux[:, 0], chain=es.chain, key=key,
-                        nonfinite=es.aux[:, 1] + jax.vmap(_nonfinite)(sm, valid))
+                        nonfinite=es.aux[:, 1] + jax.vmap(nonfinite_count)(sm, valid))
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive

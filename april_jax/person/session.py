@@ -48,7 +48,8 @@ from april_jax.core import keys
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout_jit
 from april_jax.methods.experts import EQUAL, NO, YES, answer_code, answer_name
-from april_jax.methods.loop import APRILConfig, APRILMethod, Proposal, _nonfinite
+from april_jax.methods.loop import APRILConfig, APRILMethod, Proposal
+from april_jax.methods.selftraining import nonfinite_count
 from april_jax.person.log import (
     ANSWERS,
     LogError,
@@ -112,7 +113,7 @@ def _propose(method: APRILMethod, state, params):
 def _show(method: APRILMethod, state, theta, params) -> Demo:
     k_demo = keys.streams(state.key[0]).demo
     clusters = _first(state.archive.clusters)
-    beh, outcome, sm, valid = method._demonstrate_one(clusters, theta, k_demo, params)
+    beh, outcome, sm, valid = method.demonstrate(clusters, theta, k_demo, params)
     return Demo(beh, outcome, sm, valid)
 
 
@@ -158,8 +159,8 @@ class _listening:
 class _Reporting(APRILMethod):
     """:class:`APRILMethod` whose self-training fitness reports each call to the host."""
 
-    def _fitness(self, arch, params, draw_keys=None):
-        inner = super()._fitness(arch, params, draw_keys)
+    def fitness(self, arch, params, draw_keys=None):
+        inner = super().fitness(arch, params, draw_keys)
 
         def fitness(thetas, ks):
             value, aux = inner(thetas, ks)
@@ -192,7 +193,7 @@ def _commit(method: APRILMethod, state, theta, demo: Demo, answer, params):
         trajectory_sm=demo.sm[None], trajectory_valid=demo.valid[None],
         fitness=jnp.zeros((1,), jnp.float32), sigma=jnp.zeros((1, chains), jnp.float32),
         unconverged=jnp.zeros((1,), jnp.int32), chain=jnp.zeros((1,), jnp.int32),
-        key=jax.vmap(_next_key)(state.key), nonfinite=_nonfinite(demo.sm, demo.valid)[None])
+        key=jax.vmap(_next_key)(state.key), nonfinite=nonfinite_count(demo.sm, demo.valid)[None])
     return method.update(state, proposal, answer[None], params)
 
 
