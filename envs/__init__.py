@@ -6,7 +6,8 @@
 >>> env, params = envs.make("gymnax:CartPole-v1")      # = envs.from_gymnax("CartPole-v1")
 >>> env, params = envs.make("brax:inverted_pendulum")  # = envs.from_brax("inverted_pendulum")
 
-See ``envs.base`` for the contract a user's own environment must follow.
+See ``envs.base`` for the contract a user's own environment must follow, and
+``docs/environments.md`` for its optional methods (what the library asks an env).
 """
 
 from __future__ import annotations
@@ -15,7 +16,16 @@ import dataclasses
 
 import numpy as np
 
-from envs.base import Environment, StepResult, pytree_dataclass, static_field
+from envs.base import (
+    OPTIONAL,
+    Environment,
+    PhysicalView,
+    Series,
+    StepResult,
+    offers,
+    pytree_dataclass,
+    static_field,
+)
 from envs.cancer import PREFERENCES as CANCER_PREFERENCES
 from envs.cancer import Cancer, CancerOutcome, CancerParams, CancerState
 from envs.myopic import Discounted, DiscountedOutcome, has_step_score
@@ -170,6 +180,9 @@ __all__ = [
     "MountainCarOutcome",
     "MountainCarParams",
     "MountainCarState",
+    "OPTIONAL",
+    "PhysicalView",
+    "Series",
     "StepResult",
     "SWARM_TARGETS",
     "Swarm",
@@ -177,6 +190,7 @@ __all__ = [
     "SwarmParams",
     "SwarmState",
     "make",
+    "offers",
     "options",
     "pytree_dataclass",
     "registered",

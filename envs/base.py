@@ -20,24 +20,41 @@ Besides the dynamics an environment declares what the rest of APRIL needs:
 
 * ``policy_input(obs, params)``: the policy's inputs, scaled to [-1, 1];
 * ``action_from_output(output)``: the map from the network's raw output to a
-  physical action (SPEC §5);
+  physical action (docs/design.md §5);
 * ``sensorimotor(obs, action, params)``: the step's sensorimotor vector, each
-  coordinate scaled to [-1, 1] (SPEC §2);
+  coordinate scaled to [-1, 1] (docs/design.md §2);
 * ``outcome(final, params)``: a named summary of one trajectory, read from its
   final state, with what the expert and the metric need (an env keeps any
-  running quantity it needs, e.g. the highest position so far, in its state,
-  so the rollout never stores per-step states);
+  running quantity it needs, e.g. the highest position so far, in its state:
+  the rollout records per-step states only when asked, for the page);
 * ``prefers(a, b)``: the emulated expert, true where outcome ``a`` is strictly
   better than outcome ``b``;
 * ``metric(outcome)``: the reported performance of a trajectory (lower is
-  better for both paper tasks), and ``success(outcome)``;
-* optionally ``report(outcome)``: a dict of further per-trajectory quantities
-  the studies record beside the metric (cancer: ``survival``); default none;
-* optionally ``score(outcome, params)``: a scalar, larger is better, consistent
-  with ``prefers``, for the reference search and the Boltzmann expert;
-* optionally ``step_score(state, next_state, params)``: a scalar per step,
-  larger is better, whose sum over a trajectory ranks like ``score`` (up to a
-  constant), for B-Pref's myopic teacher (:mod:`envs.myopic`).
+  better for every env here), and ``success(outcome)``.
+
+The optional methods (docs/environments.md, "The optional methods"): what the
+library asks an env, so that it never tests an env's name. The base class's
+:class:`Environment` has a default for some and a stub for the others;
+:func:`offers` tells whether an env has one.
+
+* ``report(outcome)``: further per-trajectory quantities the studies record
+  beside the metric (cancer: ``survival``); default none;
+* ``score(outcome, params)``: the expert's scalar, larger is better,
+  consistent with ``prefers``, for the reference search and the Boltzmann
+  expert;
+* ``step_score(state, next_state, params)``: a scalar per step, larger is
+  better, whose sum over a trajectory ranks like ``score`` (up to a constant),
+  for B-Pref's myopic teacher (:mod:`envs.myopic`);
+* ``success_threshold()``: ``(op, value)`` on the metric that counts as a
+  success, for the studies' tables;
+* ``sensorimotor_labels()``: ``((label, index), ...)``, the coordinates a
+  plot of the learner's view shows; default every ``sensorimotor[i]``;
+* ``physical_view(states, actions, params)``: a :class:`PhysicalView`, what
+  the web page draws of one trajectory in physical units.
+
+An env with a params dataclass whose defaults are the paper's values names it
+``params_type`` (and the field holding the horizon, ``horizon_field``); the
+base class then supplies ``default_params``, ``horizon`` and ``check_params``.
 
 A multi-agent env (``num_agents = N > 1``, the swarm) runs one shared policy
 on every agent: its observation is (N, obs_dim) and its action (N, action_dim);
@@ -49,7 +66,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from typing import Any, Generic, NamedTuple, TypeVar
+from typing import Any, ClassVar, Generic, NamedTuple, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -207,8 +224,76 @@ def check_choice(name: str, value: Any, choices, where: str):
     return value
 
 
+class Series(NamedTuple):
+    """One physical quantity over the frames of a trajectory (the page's plots).
+
+    Attributes:
+      name: what it is, e.g. ``"tumour size M"``.
+      unit: its unit (``""``: none).
+      values: (frames,), one value per frame; NaN where it has none (the
+        action after the last step).
+      lo, hi: the plot's axis; ``None``: the finite values' min / max.
+    """
+
+    name: str
+    unit: str
+    values: np.ndarray
+    lo: float | None = None
+    hi: float | None = None
+
+
+class PhysicalView(NamedTuple):
+    """What the web page draws of one trajectory (:meth:`Environment.physical_view`).
+
+    Attributes:
+      kind: the page's scene: ``"mountain_car"`` (the car on its hill, needs
+        ``scene["hill"]``), ``"cancer"`` (a patient's months, ``scene["death"]``),
+        ``"swarm"`` (robots on a plane, ``scene["robots"]``, ``"radius"``,
+        ``"extent"``) or ``"series"`` (the series alone).
+      time: the clock: ``name`` is its label (``"step"``, ``"month"``), one
+        value per frame.
+      series: the quantities plotted under the scene.
+      scene: what the scene draws besides (None: nothing), JSON-ready (NumPy
+        arrays are rounded for the page); ``"robots"`` ((frames, N, 2) positions on a
+        plane of half-width ``"extent"``) is sketched as trails in the
+        thumbnail.
+      sketch: how many of ``series`` the thumbnail sketches otherwise.
+    """
+
+    kind: str
+    time: Series
+    series: tuple
+    scene: dict | None = None
+    sketch: int = 1
+
+
+def offers(env: Any, method: str) -> bool:
+    """Whether ``env`` has the optional contract method ``method`` (e.g. ``"score"``).
+
+    True where ``getattr(env, method)`` is callable and, for the optional
+    methods without a default (:data:`OPTIONAL`), is not the stub of
+    :class:`Environment` (an env need not subclass it: duck typing is enough).
+    """
+    fn = getattr(env, method, None)
+    if not callable(fn):
+        return False
+    stub = Environment.__dict__.get(method) if method in OPTIONAL else None
+    return stub is None or getattr(fn, "__func__", None) is not stub
+
+
+OPTIONAL = ("score", "step_score", "success_threshold", "physical_view")
+"""The optional methods of the contract that have no default (:func:`offers`)."""
+
+
 class Environment(Generic[State, Params, Outcome]):
-    """Base class of the contract; subclasses are frozen dataclasses."""
+    """Base class of the contract; subclasses are frozen dataclasses.
+
+    The required methods raise ``NotImplementedError`` here; of the optional
+    ones (module docstring) ``report`` and ``sensorimotor_labels`` have a
+    default, the others (:data:`OPTIONAL`) a stub that :func:`offers` does
+    not count. With ``params_type`` set, ``default_params``, ``horizon`` and
+    ``check_params`` come from the params class.
+    """
 
     #: registry name, e.g. "mountain_car"
     name: str = ""
@@ -226,13 +311,23 @@ class Environment(Generic[State, Params, Outcome]):
     #: observation is (N, obs_dim), the action (N, action_dim) and the
     #: sensorimotor vector (N, sensorimotor_dim), per agent
     num_agents: int = 1
+    #: the params dataclass (its defaults the paper's values); with it the base
+    #: class supplies ``default_params``, ``horizon`` and ``check_params``
+    params_type: ClassVar[type | None] = None
+    #: the static field of ``params_type`` that holds the horizon
+    horizon_field: ClassVar[str] = "horizon"
 
     def default_params(self) -> Params:
-        raise NotImplementedError
+        """The paper's parameters: ``params_type()``."""
+        if self.params_type is None:
+            raise NotImplementedError(f"{self.name}: default_params (or params_type)")
+        return self.params_type()
 
     def horizon(self, params: Params) -> int:
-        """Maximal number of steps of a trajectory (static)."""
-        raise NotImplementedError
+        """Maximal number of steps of a trajectory (static): ``params.<horizon_field>``."""
+        if self.params_type is None:
+            raise NotImplementedError(f"{self.name}: horizon (or params_type)")
+        return getattr(params, self.horizon_field)
 
     def reset(self, key: jax.Array, params: Params) -> StepResult:
         raise NotImplementedError
@@ -278,8 +373,71 @@ class Environment(Generic[State, Params, Outcome]):
         del outcome
         return {}
 
+    def sensorimotor_labels(self) -> tuple[tuple[str, int], ...]:
+        """``(label, index)`` of the sensorimotor coordinates a plot shows (optional).
+
+        What a person reads beside the scaled coordinates (every one in
+        [-1, 1]), e.g. mountain car's ``(("position", 0), ("velocity", 1),
+        ("force", 2))``. Default: every coordinate, labelled ``sensorimotor[i]``.
+        """
+        return tuple((f"sensorimotor[{i}]", i) for i in range(self.sensorimotor_dim))
+
+    # ----- optional, no default: :func:`offers` is false for these stubs
+
+    def score(self, outcome: Outcome, params: Params) -> jax.Array:
+        """The expert's scalar of a trajectory, larger is better (optional).
+
+        Consistent with :meth:`prefers` (``prefers(a, b)`` implies ``score(a) >
+        score(b)``, in the env's own units), so that a mean over rollouts is a
+        fitness: what the reference search maximises and the Boltzmann expert
+        softens. Leaves of ``outcome`` may carry batch axes.
+        """
+        raise NotImplementedError(f"env {self.name!r} has no score(outcome, params)")
+
+    def step_score(self, state: State, next_state: State, params: Params) -> jax.Array:
+        """A scalar per step, larger is better, whose sum over a trajectory ranks
+        like :meth:`score` up to a constant (optional; :mod:`envs.myopic`)."""
+        raise NotImplementedError(f"env {self.name!r} has no step_score(state, next_state, params)")
+
+    def success_threshold(self) -> tuple[str, float]:
+        """``(op, value)``: a trajectory succeeds where ``metric op value``, with
+        ``op`` one of ``"<"``, ``"<="`` (optional; the studies' tables)."""
+        raise NotImplementedError(f"env {self.name!r} has no success_threshold()")
+
+    def physical_view(self, states: State, actions: np.ndarray, params: Params) -> "PhysicalView":
+        """What the web page draws of one trajectory, in physical units (optional).
+
+        Args:
+          states: the env's state of every frame as NumPy leaves with a leading
+            frame axis: the state before each valid step, then the state
+            after the last one (frames = valid steps + 1).
+          actions: (frames − 1, action_dim), or (frames − 1, N, action_dim)
+            for N agents: the physical actions of the valid steps.
+          params: the env's params.
+
+        Returns:
+          A :class:`PhysicalView`.
+        """
+        raise NotImplementedError(f"env {self.name!r} has no physical_view(states, actions, params)")
+
     def check_params(self, params: Params) -> None:
-        """Validate concrete parameter values; raise ``ValueError`` if bad."""
+        """Validate concrete parameter values (Python level, before compiling).
+
+        With ``params_type``: ``params`` must be one, and its own checks
+        (``__post_init__``) run again on its current values; without, nothing.
+
+        Raises:
+          TypeError: ``params`` is not a ``params_type``.
+          ValueError: a value is out of range (the params class's message).
+        """
+        if self.params_type is None:
+            return
+        if not isinstance(params, self.params_type):
+            raise TypeError(f"{self.name}: params must be {self.params_type.__name__}, "
+                            f"got {type(params).__name__}")
+        post_init = getattr(self.params_type, "__post_init__", None)
+        if post_init is not None:
+            post_init(params)
 
     def check_action(self, action: Any) -> None:
         """Validate an action's shape (Python level, before compiling)."""

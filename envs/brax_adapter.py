@@ -17,7 +17,7 @@ What APRIL sees:
 * **Inputs.** Every brax observation is unbounded: each coordinate is divided
   by a fixed scale shipped in ``envs/brax_scales.json``, the 99th percentile
   of |obs| over every step of random policies θ ~ N(0, I) of the env's
-  default network (``benchmarks/gymnax_scales.py --brax NAME``, with the
+  default network (``benchmarks/studies/gymnax_scales.py --brax NAME``, with the
   default backend and episode length), and clipped
   to [-1, 1]; ``obs_scale=`` sets them by hand.
 * **Actions.** tanh of one output per actuator: brax's actions are in [-1, 1].
@@ -36,7 +36,7 @@ What APRIL sees:
   InvertedPendulum scaled to the episode).
 
 CPU-feasible defaults (:data:`DEFAULT_BACKEND`, :data:`DEFAULT_EPISODE_LENGTH`)
-were measured with ``benchmarks/brax_backends.py``; see docs/ecosystem.md.
+were measured with ``benchmarks/studies/brax_backends.py``; see docs/ecosystem.md.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ BACKENDS = ("generalized", "positional", "spring", "mjx")
 
 DEFAULT_BACKEND = "spring"
 """The default pipeline: the fastest on a 2-core CPU for inverted_pendulum
-(``benchmarks/brax_backends.py``: spring 117k env steps/s, generalized 64k,
+(``benchmarks/studies/brax_backends.py``: spring 117k env steps/s, generalized 64k,
 positional 43k; docs/ecosystem.md)."""
 
 DEFAULT_EPISODE_LENGTH = 100
@@ -81,7 +81,7 @@ SUMMARY = {"inverted_pendulum": (0, 1, 2, 3)}
 """Observation coordinates of each env's sensorimotor summary."""
 
 SCALES_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "brax_scales.json")
-"""The shipped observation scales (``benchmarks/gymnax_scales.py --brax``)."""
+"""The shipped observation scales (``benchmarks/studies/gymnax_scales.py --brax``)."""
 
 DEFAULT_HIDDEN = 9
 
@@ -165,6 +165,7 @@ class BraxEnv(ReturnExpert, Environment[BraxState, BraxParams, BraxOutcome]):
     action_dim: int = 1
     default_hidden: int = DEFAULT_HIDDEN
     stochastic: bool = True
+    params_type = BraxParams
 
     @property
     def brax_env(self) -> Any:
@@ -180,16 +181,8 @@ class BraxEnv(ReturnExpert, Environment[BraxState, BraxParams, BraxOutcome]):
             out = {k: v for k, v in out.items() if defaults.get(k, object()) != v}
         return out
 
-    def default_params(self) -> BraxParams:
-        return BraxParams()
-
     def horizon(self, params: BraxParams) -> int:
         return self.episode_length
-
-    def check_params(self, params: BraxParams) -> None:
-        if not isinstance(params, BraxParams):
-            raise TypeError(f"{self.name}: params must be BraxParams, got "
-                            f"{type(params).__name__}")
 
     def check_action(self, action: Any) -> None:
         shape = np.shape(action)
@@ -295,7 +288,7 @@ def from_brax(name: str, backend: str = DEFAULT_BACKEND,
             raise ValueError(f"{where}({name!r}): no shipped observation scale "
                              f"(envs/brax_scales.json has {', '.join(sorted(shipped)) or 'none'}); "
                              f"pass obs_scale=[...] ({obs_size} numbers) or run "
-                             f"benchmarks/gymnax_scales.py --brax {name}")
+                             f"benchmarks/studies/gymnax_scales.py --brax {name}")
         obs_scale = shipped[name]["scale"]
     scale = [float(s) for s in obs_scale]
     if len(scale) != obs_size or not all(0 < s < float("inf") for s in scale):

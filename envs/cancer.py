@@ -1,4 +1,4 @@
-"""Cancer treatment (Zhao et al. 2009, via Fürnkranz et al. 2012), as SPEC §5 fixes it.
+"""Cancer treatment (Zhao et al. 2009, via Fürnkranz et al. 2012), as docs/design.md §5 fixes it.
 
 Tumour size M, toxicity W, dose D in [0, 1], monthly steps, ``horizon`` months,
 start M = 1.3, W = 0:
@@ -11,11 +11,11 @@ The indicator multiplies the whole tumour increment: a cured patient does not
 relapse. Death: hazard lambda = exp(-4 + M + W); the probability of dying in a
 month is 1 - exp(-(lambda_t + lambda_{t+1}) / 2) (trapezoid rule).
 
-Death ends the patient, not the arithmetic (SPEC §5): ``alive`` and
+Death ends the patient, not the arithmetic (docs/design.md §5): ``alive`` and
 ``months_lived`` are frozen at death, but tumour and toxicity keep following
 the dynamics (under the policy's doses) until the horizon, so the metric's
 month-``horizon`` M + W is defined for every trajectory. With
-``trajectory="treatment"`` (default, SPEC §5 revised) the trajectory the
+``trajectory="treatment"`` (default, docs/design.md §5) the trajectory the
 learner sees covers the whole treatment too: ``done`` is the horizon only, so
 the sensorimotor vectors of the months after a death enter the behaviour
 vector. ``trajectory="until_death"`` (the first edition's reading) ends the
@@ -27,7 +27,7 @@ Expert (``preference``):
 * ``"final_sum"`` (default; the paper's words, "favoring the trajectory with
   minimal sum of the tumor size and toxicity level at the end of the
   12-months treatment"): the smaller final M + W wins; death does not enter.
-* ``"survival"`` (the first edition of the SPEC, an ablation): a survivor
+* ``"survival"`` (the design's first edition, an ablation): a survivor
   beats a dead patient; two survivors compare by final M + W (smaller wins);
   two dead patients compare by month of death (later wins).
 
@@ -42,9 +42,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from envs.base import (
     Environment,
+    PhysicalView,
+    Series,
     StepResult,
     check_concrete,
     check_positive_int,
@@ -135,6 +138,7 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
     action_dim: int = 1
     default_hidden: int = 99
     stochastic: bool = True
+    params_type = CancerParams
 
     def __post_init__(self):
         where = "envs.make('cancer')"
@@ -144,17 +148,6 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
         if self.trajectory not in TRAJECTORIES:
             raise ValueError(f"{where}: trajectory must be one of {TRAJECTORIES}, "
                              f"got {self.trajectory!r}")
-
-    def default_params(self) -> CancerParams:
-        return CancerParams()
-
-    def horizon(self, params: CancerParams) -> int:
-        return params.horizon
-
-    def check_params(self, params: CancerParams) -> None:
-        if not isinstance(params, CancerParams):
-            raise TypeError(f"cancer: params must be CancerParams, got {type(params).__name__}")
-        CancerParams.__post_init__(params)
 
     def observation(self, state: CancerState, params: CancerParams) -> jax.Array:
         return jnp.stack([state.tumor, state.toxicity], axis=-1)
@@ -260,3 +253,30 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
 
     def report(self, outcome: CancerOutcome) -> dict[str, jax.Array]:
         return {"survival": outcome.alive}
+
+    def success_threshold(self) -> tuple[str, float]:
+        """M + W < 0.1 (docs/design.md §7)."""
+        return ("<", 0.1)
+
+    def sensorimotor_labels(self) -> tuple[tuple[str, int], ...]:
+        return (("tumour M", 0), ("toxicity W", 1), ("dose", 2))
+
+    def physical_view(self, states: CancerState, actions: np.ndarray,
+                      params: CancerParams) -> PhysicalView:
+        """A patient's months: tumour size M, toxicity W and dose D, death marked
+        (``scene["death"]``: the first month not alive, or None)."""
+        del params
+        frames = np.shape(states.tumor)[0]
+        n = frames - 1
+        dose = np.append(np.asarray(actions)[:n].reshape(n, -1)[:, 0], np.nan)
+        alive = np.asarray(states.alive, bool)
+        death = int(np.argmin(alive)) if not alive.all() else None
+        tumour, toxicity = np.asarray(states.tumor), np.asarray(states.toxicity)
+        top = max(1.0, float(np.nanmax(np.concatenate([tumour, toxicity]))))
+        return PhysicalView(
+            kind="cancer",
+            time=Series("month", "", np.arange(frames)),
+            series=(Series("tumour size M", "", tumour, 0.0, top),
+                    Series("toxicity W", "", toxicity, 0.0, top),
+                    Series("dose D", "", dose, 0.0, 1.0)),
+            scene={"death": death}, sketch=2)

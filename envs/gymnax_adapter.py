@@ -22,7 +22,7 @@ What APRIL sees (issue 19):
   Where a bound is infinite (|bound| >= ``INFINITE``), the coordinate is
   divided by a fixed scale shipped in ``envs/gymnax_scales.json``: the 99th
   percentile of |obs| over every step of 1000 random policies θ ~ N(0, I) of the
-  env's default network, written once by ``benchmarks/gymnax_scales.py``
+  env's default network, written once by ``benchmarks/studies/gymnax_scales.py``
   (CartPole-v1: the cart's and the pole's velocities). ``obs_scale=`` sets
   those scales by hand for an env without a shipped entry.
 * **Actions.** ``Discrete(2)``: one output, action 1 where tanh(o) > 0;
@@ -37,7 +37,7 @@ What APRIL sees (issue 19):
 * **Randomness.** ``stochastic`` is true: gymnax's resets draw the start
   state from the key (every classic-control task does), so APRIL rolls each
   self-training candidate out K = 11 times and records the mean over 100
-  evaluation rollouts (SPEC §3, §5).
+  evaluation rollouts (docs/design.md §3, §5).
 * **Expert.** ``prefers``: the higher return (an expert who knows the task).
   The rewards never reach APRIL, only the expert.
 * **Metric.** ``metric`` is the negated return (lower is better, as for every
@@ -77,10 +77,10 @@ INFINITE = 1e6
 """An observation bound of at least this magnitude counts as infinite."""
 
 SCALES_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "gymnax_scales.json")
-"""The shipped scales of infinite observation bounds (``benchmarks/gymnax_scales.py``)."""
+"""The shipped scales of infinite observation bounds (``benchmarks/studies/gymnax_scales.py``)."""
 
 DEFAULT_HIDDEN = 9
-"""Hidden units of the policy network (mountain car's, SPEC §5)."""
+"""Hidden units of the policy network (mountain car's, docs/design.md §5)."""
 
 
 def _gymnax():
@@ -374,7 +374,7 @@ def from_gymnax(name_or_env: Any, *, max_steps: int | None = None,
                     f"{where}({env_id!r}): observation coordinates {np.flatnonzero(infinite).tolist()} "
                     f"have infinite bounds and no shipped scale (envs/gymnax_scales.json has "
                     f"{', '.join(sorted(shipped))}); pass obs_scale=[...] or run "
-                    f"benchmarks/gymnax_scales.py {env_id}")
+                    f"benchmarks/studies/gymnax_scales.py {env_id}")
             obs_scale = shipped[env_id]["scale"]
         scale = list(obs_scale)
         if len(scale) != low.size:

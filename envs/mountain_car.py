@@ -1,4 +1,4 @@
-"""Mountain car (Sutton & Barto), as SPEC §5 fixes it.
+"""Mountain car (Sutton & Barto), as docs/design.md §5 fixes it.
 
     v' = clip(v + force * a - gravity * cos(3 x), -max_speed, max_speed)
     x' = x + v'
@@ -10,7 +10,8 @@ a in {-1, 0, 1} (a float); the policy network's output o is squashed by tanh
 and thresholded at +-1/3. The emulated expert prefers the trajectory that
 reaches the top sooner; if neither does, the one whose highest position is
 higher. The reported metric is the number of steps to the top (``max_steps``
-if never).
+if never). The env's own score, view and labels are the optional methods of
+the contract (:mod:`envs.base`).
 """
 
 from __future__ import annotations
@@ -20,9 +21,12 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from envs.base import (
     Environment,
+    PhysicalView,
+    Series,
     StepResult,
     check_concrete,
     check_positive_int,
@@ -77,17 +81,8 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
     action_dim: int = 1
     default_hidden: int = 9
     stochastic: bool = False
-
-    def default_params(self) -> MountainCarParams:
-        return MountainCarParams()
-
-    def horizon(self, params: MountainCarParams) -> int:
-        return params.max_steps
-
-    def check_params(self, params: MountainCarParams) -> None:
-        if not isinstance(params, MountainCarParams):
-            raise TypeError(f"mountain_car: params must be MountainCarParams, got {type(params).__name__}")
-        MountainCarParams.__post_init__(params)
+    params_type = MountainCarParams
+    horizon_field = "max_steps"
 
     def observation(self, state: MountainCarState, params: MountainCarParams) -> jax.Array:
         return jnp.stack([state.position, state.velocity], axis=-1)
@@ -166,6 +161,18 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
             jnp.where(neither, a.max_position > b.max_position, a.reached),
         )
 
+    def score(self, outcome: MountainCarOutcome, params: MountainCarParams) -> jax.Array:
+        """The expert's scalar (larger is better), consistent with :meth:`prefers`.
+
+        ``−steps`` if the car reached the top, else ``−max_steps − max_steps ·
+        (goal − highest position)``: any trajectory that reaches the top beats
+        every one that does not, sooner beats later, and higher beats lower
+        among the failures.
+        """
+        horizon = float(self.horizon(params))
+        fail = -horizon - horizon * (params.goal_position - outcome.max_position)
+        return jnp.where(outcome.reached, -outcome.steps.astype(jnp.float32), fail)
+
     def step_score(self, state: MountainCarState, next_state: MountainCarState,
                    params: MountainCarParams) -> jax.Array:
         """The per-step score (optional contract, :mod:`envs.myopic`): −1 per step
@@ -178,3 +185,28 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
 
     def success(self, outcome: MountainCarOutcome) -> jax.Array:
         return outcome.reached
+
+    def success_threshold(self) -> tuple[str, float]:
+        """Reached the top: steps < the default horizon (1000) (docs/design.md §7)."""
+        return ("<", float(MountainCarParams().max_steps))
+
+    def sensorimotor_labels(self) -> tuple[tuple[str, int], ...]:
+        return (("position", 0), ("velocity", 1), ("force", 2))
+
+    def physical_view(self, states: MountainCarState, actions: np.ndarray,
+                      params: MountainCarParams) -> PhysicalView:
+        """The car on the hill y = sin(3x) (the potential of the dynamics'
+        ``−gravity cos(3x)`` term): position, velocity and acceleration per step."""
+        frames = np.shape(states.position)[0]
+        n = frames - 1
+        lo, hi = float(params.min_position), float(params.goal_position)
+        xs = np.linspace(lo, hi, 61)
+        action = np.append(np.asarray(actions)[:n].reshape(n, -1)[:, 0], np.nan)
+        speed = float(params.max_speed)
+        return PhysicalView(
+            kind="mountain_car",
+            time=Series("step", "", np.arange(frames)),
+            series=(Series("position", "", states.position, lo, hi),
+                    Series("velocity", "", states.velocity, -speed, speed),
+                    Series("acceleration", "", action, -1.0, 1.0)),
+            scene={"hill": {"x": xs, "y": np.sin(3.0 * xs), "goal": hi, "min": lo}})

@@ -12,9 +12,10 @@ larger is better, whose sum over a trajectory ranks trajectories as the env's
 
 in its state, so its outcome holds ``discounted = Σ_t γ^(n−1−t) r_t`` beside
 the wrapped env's own outcome. Everything else (the dynamics, the policy's
-inputs, the sensorimotor vectors, the expert, the metric) is the wrapped env's,
-so APRIL's results on ``Discounted(env, γ)`` with the emulated expert are those
-on ``env``. :func:`april_jax.methods.experts.Myopic` reads ``discounted``.
+inputs, the sensorimotor vectors, the expert, the metric, and the optional
+methods of the contract: score, success threshold, labels, physical view) is
+the wrapped env's, so APRIL's results on ``Discounted(env, γ)`` with the
+emulated expert are those on ``env``. :func:`april_jax.methods.experts.Myopic` reads ``discounted``.
 
 Per-step scores here: cancer, ``(M + W)_t − (M + W)_{t+1}`` (they sum to
 ``(M + W)_0 − (M + W)_T``, the score −(M + W)_T up to the constant start;
@@ -33,7 +34,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from envs.base import StepResult
+from envs.base import StepResult, offers
 
 
 class DiscountedOutcome(NamedTuple):
@@ -45,7 +46,7 @@ class DiscountedOutcome(NamedTuple):
 
 def has_step_score(env: Any) -> bool:
     """Whether ``env`` has the contract's optional per-step score."""
-    return callable(getattr(env, "step_score", None))
+    return offers(env, "step_score")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,9 +148,22 @@ class Discounted:
     def report(self, outcome: DiscountedOutcome):
         return self.env.report(outcome.inner)
 
-    def score(self, outcome: DiscountedOutcome, params):
-        from april_jax.methods.reference import trajectory_score
-        return trajectory_score(self.env, outcome.inner, params)
+    # ----- the optional methods that read an outcome or a state: the wrapped
+    # env's, on its part (None where the wrapped env has none: envs.base.offers)
+
+    @property
+    def score(self):
+        """The wrapped env's ``score`` of ``outcome.inner``."""
+        if not offers(self.env, "score"):
+            return None
+        return lambda outcome, params: self.env.score(outcome.inner, params)
+
+    @property
+    def physical_view(self):
+        """The wrapped env's ``physical_view`` of the wrapped env's states."""
+        if not offers(self.env, "physical_view"):
+            return None
+        return lambda states, actions, params: self.env.physical_view(states[0], actions, params)
 
 
 __all__ = ["Discounted", "DiscountedOutcome", "has_step_score"]

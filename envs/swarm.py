@@ -1,4 +1,4 @@
-"""A swarm of disc robots on a plane, simulated with brax (SPEC §5 "Swarm").
+"""A swarm of disc robots on a plane, simulated with brax (docs/design.md §5 "Swarm").
 
 ``num_robots`` discs (default 8, radius 0.1, mass 1) move on a plane without
 gravity. Each has two slide joints (x and y) driven by two motors, the
@@ -10,9 +10,9 @@ removes ``contact_erp`` of the overlap per step: two discs meeting head-on at
 top speed overlap by at most one step's approach (about 0.1 at the defaults)
 before they are pushed apart, and a disc squeezed by a whole aggregated swarm
 stays about half a radius inside its neighbours. The physics is brax's
-``spring`` pipeline, the fastest of brax's pipelines on a CPU (SPEC §5: on a
+``spring`` pipeline, the fastest of brax's pipelines on a CPU (docs/design.md §5: on a
 2-core CPU, 8 robots, spring ran about 90k environment steps/s, mjx 40k,
-positional 30k, generalized about 250); ``benchmarks/swarm.py`` measures this
+positional 30k, generalized about 250); ``benchmarks/paper/swarm.py`` measures this
 env's own batched rollout.
 
 Every robot runs the *same* policy network on its own local sensors
@@ -29,7 +29,7 @@ is, per robot, a rotation-invariant summary of those sensors and commands:
 (distance to the nearest neighbour, distance to the local centroid, velocity
 toward the local centroid, command toward it), each scaled to [-1, 1]; the
 behaviour representation pools every robot's vectors over the trajectory
-(SPEC §2: the rollout lays out the T x N robot-steps as one axis, time-major).
+(docs/design.md §2: the rollout lays out the T x N robot-steps as one axis, time-major).
 
 No reward exists. The emulated expert judges the *collective* at the end of
 the episode, by the env's ``target``:
@@ -71,6 +71,8 @@ import numpy as np
 
 from envs.base import (
     Environment,
+    PhysicalView,
+    Series,
     StepResult,
     check_concrete,
     check_positive_int,
@@ -272,6 +274,7 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
     sensorimotor_dim: int = 4
     action_dim: int = 2
     default_hidden: int = 8
+    params_type = SwarmParams
 
     def __post_init__(self):
         where = "envs.make('swarm')"
@@ -317,17 +320,6 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
     def system(self):
         return brax_system(self.num_robots, float(self.radius), float(self.damping),
                            float(self.gear), float(self.timestep), float(self.contact_erp))
-
-    def default_params(self) -> SwarmParams:
-        return SwarmParams()
-
-    def horizon(self, params: SwarmParams) -> int:
-        return params.horizon
-
-    def check_params(self, params: SwarmParams) -> None:
-        if not isinstance(params, SwarmParams):
-            raise TypeError(f"swarm: params must be SwarmParams, got {type(params).__name__}")
-        SwarmParams.__post_init__(params)
 
     def check_action(self, action: Any) -> None:
         shape = np.shape(action)
@@ -446,6 +438,28 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
 
     def report(self, outcome: SwarmOutcome) -> dict[str, jax.Array]:
         return {"spread": outcome.spread, "nn_distance": outcome.nn_distance}
+
+    def success_threshold(self) -> tuple[str, float]:
+        """On the metric: aggregation, spread < ``AGGREGATED``; dispersion,
+        −(nearest-neighbour distance) < −``DISPERSED``."""
+        return ("<", AGGREGATED) if self.target == "aggregation" else ("<", -DISPERSED)
+
+    def physical_view(self, states: SwarmState, actions: np.ndarray,
+                      params: SwarmParams) -> PhysicalView:
+        """Every robot's position on the plane (``scene["robots"]``, (frames, N, 2)),
+        with the spread (mean distance to the centroid) over time in seconds."""
+        del actions, params
+        q = np.asarray(states.physics.q)
+        frames = q.shape[0]
+        pos = np.asarray(q.reshape(frames, self.num_robots, 2), float)
+        centre = pos.mean(axis=1)
+        spread = np.linalg.norm(pos - centre[:, None], axis=-1).mean(axis=1)
+        extent = float(max(np.abs(pos).max() + float(self.radius), 1.0))
+        return PhysicalView(
+            kind="swarm",
+            time=Series("time", "s", np.arange(frames) * float(self.timestep)),
+            series=(Series("spread (mean distance to the centroid)", "", spread, 0.0),),
+            scene={"robots": pos, "radius": float(self.radius), "extent": extent})
 
     # -- pictures ----------------------------------------------------------
 

@@ -1,4 +1,4 @@
-"""Environments against the SPEC §5 equations, written out as plain Python."""
+"""Environments against the docs/design.md §5 equations, written out as plain Python."""
 
 import dataclasses
 import math
@@ -77,7 +77,7 @@ def test_params_are_pytrees_with_static_horizon():
 
 
 def _mc_reference(actions, p=envs.MountainCarParams()):
-    """SPEC §5 mountain car as a plain float32 Python loop."""
+    """docs/design.md §5 mountain car as a plain float32 Python loop."""
     f32 = np.float32
     x, v, done, reached, t = f32(p.start_position), f32(0.0), False, False, 0
     out = [(x, v, done)]
@@ -162,7 +162,7 @@ def test_mountain_car_expert():
 
 
 def _cancer_reference(doses, noise, p=envs.CancerParams()):
-    """SPEC §5 cancer dynamics (no death draw) as a plain Python loop.
+    """docs/design.md §5 cancer dynamics (no death draw) as a plain Python loop.
 
     ``noise`` is a list of (eps_M, eps_W) per month.
     """
@@ -236,7 +236,7 @@ def test_cancer_death_probability_formula_and_frequency():
 
 
 def _full_dose_then_none(env, params, key):
-    """Scan the SPEC's near-optimal policy: full dose while M > 0, then none."""
+    """Scan the design's near-optimal policy: full dose while M > 0, then none."""
     def body(res, t):
         dose = jnp.where(res.state.tumor > 0, 1.0, 0.0)
         nxt = env.step(jax.random.fold_in(key, t), res.state, dose, params)
@@ -341,7 +341,7 @@ def test_cancer_bad_options_name_the_parameter(options, match):
 
 
 def test_cancer_whole_treatment_trajectory_runs_past_death():
-    """Every trajectory has 12 valid steps (SPEC §5 revised), and its steps
+    """Every trajectory has 12 valid steps (docs/design.md §5), and its steps
     after a death are the dynamics' own; cut at death, a dead patient's
     trajectory has ``months_lived`` (+ the month of death) steps."""
     from april_jax.core.policy import MLPPolicy
@@ -366,3 +366,127 @@ def test_cancer_whole_treatment_trajectory_runs_past_death():
     length = np.asarray(cut.length)
     assert np.all(length[alive] == 12)
     assert np.all(length[~alive] == np.minimum(lived[~alive] + 1, 12))
+
+
+# ------------------------------------------------- the optional methods
+
+
+def test_envs_import_nothing_from_april_jax():
+    import subprocess
+    import sys
+
+    code = ("import sys, envs; envs.make('cancer'); envs.Discounted(envs.make('mountain_car')[0]); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'april_jax'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_offers_tells_the_optional_methods_an_env_has():
+    from tiny_env import Reach
+
+    mc, cancer = envs.make("mountain_car")[0], envs.make("cancer")[0]
+    for method in envs.OPTIONAL:
+        assert envs.offers(mc, method) and envs.offers(cancer, method)
+        assert not envs.offers(Reach(), method)
+        assert envs.offers(envs.Discounted(cancer), method)
+
+    class Duck:  # a user's env need not subclass Environment
+        def score(self, outcome, params):
+            return outcome
+
+    assert envs.offers(Duck(), "score") and not envs.offers(Duck(), "physical_view")
+    with pytest.raises(NotImplementedError, match="'reach' has no score"):
+        Reach().score(None, None)
+
+
+def _mountain_car_outcomes():
+    """Every kind of mountain-car outcome: reached sooner / later, failed high / low."""
+    o = envs.MountainCarOutcome
+    reached = [o(jnp.bool_(True), jnp.int32(s), jnp.float32(0.5)) for s in (57, 100, 999, 1000)]
+    failed = [o(jnp.bool_(False), jnp.int32(1000), jnp.float32(x)) for x in (0.49, 0.0, -1.2)]
+    return reached + failed
+
+
+@pytest.mark.parametrize("name", ["mountain_car", "cancer", "cancer-survival"])
+def test_score_ranks_outcomes_as_the_expert_does(name):
+    """``prefers(a, b)`` implies ``score(a) > score(b)`` on every pair."""
+    if name == "mountain_car":
+        env, params = envs.make(name)
+        outcomes = _mountain_car_outcomes()
+    else:
+        env, params = envs.make("cancer", preference="survival" if "survival" in name else "final_sum")
+        c = envs.CancerOutcome
+        outcomes = [c(jnp.bool_(alive), jnp.int32(lived), jnp.float32(fs))
+                    for alive, lived, fs in [(True, 12, 0.0), (True, 12, 2.5), (True, 12, 9.0),
+                                             (False, 11, 0.01), (False, 3, 0.5), (False, 0, 4.0)]]
+    pairs = 0
+    for a in outcomes:
+        for b in outcomes:
+            if bool(env.prefers(a, b)):
+                pairs += 1
+                assert float(env.score(a, params)) > float(env.score(b, params)), (a, b)
+    assert pairs >= len(outcomes)
+    if "survival" not in name:  # Discounted follows preference="final_sum" only
+        wrapped = envs.Discounted(env).score(envs.DiscountedOutcome(outcomes[0], 0.0), params)
+        assert float(wrapped) == float(env.score(outcomes[0], params))
+
+
+def test_success_threshold_is_success_on_the_metric():
+    ops = {"<": np.less, "<=": np.less_equal}
+    env = envs.make("mountain_car")[0]
+    for o in _mountain_car_outcomes()[:3] + _mountain_car_outcomes()[4:]:  # not: at the last step
+        op, value = env.success_threshold()
+        assert bool(ops[op](float(env.metric(o)), value)) == bool(env.success(o))
+    env = envs.make("cancer")[0]
+    for fs in (0.0, 0.0999, 0.1, 3.0):
+        o = envs.CancerOutcome(jnp.bool_(True), jnp.int32(12), jnp.float32(fs))
+        op, value = env.success_threshold()
+        assert bool(ops[op](float(env.metric(o)), value)) == bool(env.success(o))
+
+
+def test_sensorimotor_labels_name_existing_coordinates():
+    from tiny_env import Reach
+
+    assert Reach().sensorimotor_labels() == (("sensorimotor[0]", 0), ("sensorimotor[1]", 1))
+    for env in (envs.make("mountain_car")[0], envs.make("cancer")[0],
+                envs.Discounted(envs.make("cancer")[0])):
+        labels = env.sensorimotor_labels()
+        assert sorted(i for _, i in labels) == list(range(env.sensorimotor_dim))
+    assert envs.make("mountain_car")[0].sensorimotor_labels()[0] == ("position", 0)
+
+
+def test_params_type_supplies_defaults_horizon_and_checks():
+    for name, cls, horizon in (("mountain_car", envs.MountainCarParams, 1000),
+                               ("cancer", envs.CancerParams, 12)):
+        env, params = envs.make(name)
+        assert type(params) is cls and params == cls() and env.horizon(params) == horizon
+        with pytest.raises(TypeError, match=f"{name}: params must be {cls.__name__}, got dict"):
+            env.check_params({})
+    env, params = envs.make("cancer")
+    object.__setattr__(params, "noise_std", -1.0)  # past the constructor's check
+    with pytest.raises(ValueError, match="noise_std must be finite and >= 0"):
+        env.check_params(params)
+
+
+def test_physical_views_are_in_physical_units():
+    """The views read the states they are given: mountain car's positions and
+    cancer's M, W and death, frame by frame."""
+    mc, params = envs.make("mountain_car")
+    states = envs.MountainCarState(position=np.array([-0.5, -0.49, -0.47], np.float32),
+                                   velocity=np.array([0.0, 0.01, 0.02], np.float32),
+                                   time=np.arange(3), max_position=np.zeros(3, np.float32))
+    v = mc.physical_view(states, np.array([[1.0], [-1.0]], np.float32), params)
+    assert v.kind == "mountain_car" and [s.name for s in v.series] == [
+        "position", "velocity", "acceleration"]
+    np.testing.assert_array_equal(v.series[0].values, states.position)
+    np.testing.assert_array_equal(v.series[2].values, [1.0, -1.0, np.nan])
+    assert v.scene["hill"]["goal"] == params.goal_position and list(v.time.values) == [0, 1, 2]
+    cancer, params = envs.make("cancer")
+    states = envs.CancerState(tumor=np.array([1.3, 1.0, 0.5], np.float32),
+                              toxicity=np.array([0.0, 0.3, 0.6], np.float32),
+                              alive=np.array([True, True, False]), month=np.arange(3),
+                              months_lived=np.array([0, 1, 1]))
+    v = cancer.physical_view(states, np.array([[0.9], [0.2]], np.float32), params)
+    assert v.kind == "cancer" and v.scene == {"death": 2} and v.time.name == "month"
+    np.testing.assert_array_equal(v.series[1].values, states.toxicity)
+    np.testing.assert_allclose(v.series[2].values, [0.9, 0.2, np.nan])

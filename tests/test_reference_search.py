@@ -68,3 +68,24 @@ def test_noisy_search_starts_from_the_noiseless_reference(tmp_path):
     assert sorted(os.listdir(cache)) == ["cancer.npz", "cancer_noise_std0.1.npz"]
     assert shipped == {name: os.path.getmtime(os.path.join(reference.DEFAULT_CACHE_DIR, name))
                        for name in os.listdir(reference.DEFAULT_CACHE_DIR)}
+
+
+def test_the_fitness_is_the_envs_own_score_and_an_env_without_one_is_refused():
+    """``trajectory_score`` asks the env (``env.score``, as float32); the
+    reference fitness is its mean over the rollouts; an env with no score is
+    refused before anything compiles."""
+    from tiny_env import Reach
+
+    env, params = envs.make("mountain_car")
+    o = envs.MountainCarOutcome(jnp.asarray([True, False]), jnp.asarray([120, 1000], jnp.int32),
+                                jnp.asarray([0.5, 0.3], jnp.float32))
+    s = reference.trajectory_score(env, o, params)
+    assert s.dtype == jnp.float32
+    np.testing.assert_array_equal(s, env.score(o, params))
+    # reached in 120 steps; failed 0.2 short of the goal: below every success
+    np.testing.assert_allclose(s, [-120.0, -1200.0], rtol=1e-6)
+    assert reference.has_trajectory_score(env) and not reference.has_trajectory_score(Reach())
+    with pytest.raises(ValueError, match="score"):
+        reference.trajectory_score(Reach(), None, None)
+    with pytest.raises(ValueError, match=r"no reference fitness for env 'reach'.*score\(outcome"):
+        reference.reference_policy(Reach(), Reach().default_params())

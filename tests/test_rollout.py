@@ -180,3 +180,58 @@ def test_env_without_the_contract_is_rejected():
 
     with pytest.raises(TypeError, match="missing: step, horizon"):
         rollout(NotAnEnv(), MLPPolicy(2, 3), jnp.zeros((1, 13)), jax.random.key(0), None)
+
+
+def _stepped_states(env, policy, theta, traj_key, params):
+    """The state before every step and every action, stepped in Python."""
+    res = env.reset(traj_key, params)
+    states, actions = [], []
+    for t in range(env.horizon(params)):
+        action = env.action_from_output(policy.apply(theta, env.policy_input(res.obs, params)))
+        states.append(res.state)
+        actions.append(np.asarray(action))
+        res = env.step(jax.random.fold_in(traj_key, t), res.state, action, params)
+    return jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *states), \
+        np.stack(actions)
+
+
+@pytest.mark.parametrize("case", ["mountain_car", "cancer"])
+def test_recorded_states_follow_env_step_and_leave_the_trajectory_unchanged(case):
+    """``record_states=True`` adds every step's state and action, equal to a
+    Python loop over env.step with the same keys; everything else is bit for
+    bit the trajectory without it (on mountain car: against the early-exit loop)."""
+    if case == "mountain_car":
+        env, params = envs.MountainCar(), envs.MountainCarParams(max_steps=300)
+        pol = MLPPolicy.for_env(env)
+        wt = pol.unflatten(jnp.zeros(pol.num_params))
+        wt = wt._replace(w1=wt.w1.at[1, 0].set(5.0), w2=wt.w2.at[0, 0].set(5.0))
+        thetas = jnp.concatenate([pol.flatten(wt)[None], pol.init(jax.random.key(0), (2,))])
+        k, crn = 1, False
+    else:
+        env, params, pol = _cancer(0.2)
+        thetas = pol.init(jax.random.key(1), (2,)) * 2.0
+        k, crn = 2, True
+    key = jax.random.key(5)
+    plain = rollout(env, pol, thetas, key, params, k, crn)
+    recorded = rollout(env, pol, thetas, key, params, k, crn, record_states=True)
+    assert plain.states is None and plain.actions is None
+    jax.tree.map(np.testing.assert_array_equal, plain, recorded._replace(states=None, actions=None))
+    if case == "mountain_car":
+        assert bool(recorded.outcome.reached[0, 0]) and not bool(jnp.all(recorded.outcome.reached))
+    T = env.horizon(params)
+    assert recorded.actions.shape == (thetas.shape[0], k, T, env.action_dim)
+    keys = jax.random.split(key, k) if crn else jax.random.split(key, thetas.shape[0] * k)
+    for p in range(thetas.shape[0]):
+        for j in range(k):
+            states, actions = _stepped_states(env, pol, thetas[p], keys[j if crn else p * k + j],
+                                              params)
+            jax.tree.map(lambda a, b: np.testing.assert_allclose(a[p, j], b, rtol=1e-5, atol=1e-6),
+                         recorded.states, states)
+            np.testing.assert_allclose(recorded.actions[p, j], actions, rtol=1e-5, atol=1e-6)
+
+
+def test_record_states_must_be_a_bool():
+    env, params = envs.make("mountain_car")
+    with pytest.raises(TypeError, match="record_states must be True or False"):
+        rollout(env, MLPPolicy.for_env(env), jnp.zeros((1, 37)), jax.random.key(0), params,
+                record_states=1)

@@ -279,3 +279,29 @@ def test_supported_physics_stack_passes_and_is_installed():
     check_physics_stack({"brax": "0.14.2", "mujoco": "3.17.0", "mujoco-mjx": "3.17.0"})
     check_physics_stack({"brax": "0.15.0", "mujoco": "4.1.0", "mujoco-mjx": "4.1.0"})
     check_physics_stack(physics_versions())  # what this environment runs the suite on
+
+
+# ------------------------------------------------------- the optional methods
+
+
+def test_success_threshold_is_success_on_the_metric_and_the_view_reads_positions():
+    ops = {"<": np.less, "<=": np.less_equal}
+    for target in envs.SWARM_TARGETS:
+        env = Swarm(num_robots=4, target=target)
+        op, value = env.success_threshold()
+        for spread, nn in ((0.1, 0.2), (0.29, 3.5), (0.31, 2.9), (2.0, 3.01)):
+            o = envs.SwarmOutcome(jnp.float32(spread), jnp.float32(nn), jnp.float32(nn))
+            assert bool(ops[op](float(env.metric(o)), value)) == bool(env.success(o))
+    # The view: the robots where the state puts them, the spread about their centroid.
+    env, params = Swarm(num_robots=4), SwarmParams(horizon=2)
+    state = env.reset(jax.random.key(0), params).state
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], np.float32)
+    frames = [state, dataclasses.replace(
+        state, physics=state.physics.replace(q=jnp.asarray(square.ravel())))]
+    states = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *frames)
+    v = env.physical_view(states, np.zeros((1, 4, 2), np.float32), params)
+    assert v.kind == "swarm" and v.time.unit == "s"
+    np.testing.assert_allclose(v.scene["robots"][0], env.start_positions(jax.random.key(0)))
+    np.testing.assert_allclose(v.scene["robots"][1], square)
+    assert v.series[0].values[1] == pytest.approx(math.sqrt(0.5), rel=1e-6)
+    np.testing.assert_allclose(v.time.values, [0.0, env.timestep])

@@ -7,7 +7,7 @@ policy, trajectory of that policy, time step. Per-trajectory summaries
 Random numbers: trajectory ``k`` of policy ``p`` gets its own key, and step
 ``t`` of it the key ``fold_in(key_pk, t)``. With ``common_random_numbers=True``
 trajectory ``k`` uses the same key for every policy, so candidates are compared
-under identical noise (lower-variance comparisons, SPEC/STYLE "Rollouts").
+under identical noise (lower-variance comparisons).
 
 Step ``t`` is *valid* when the trajectory had not ended before it: its
 sensorimotor vector then counts in the behaviour vector; the rest are masked.
@@ -17,7 +17,12 @@ Multi-agent environments (``env.num_agents = N > 1``, e.g. the swarm) run the
 action (N, action_dim), the sensorimotor vector (N, S). The trajectory then
 pools the agents: its time axis holds the T x N agent-steps, time-major
 (step t of agent a at index t * N + a), so the behaviour representation
-(SPEC §2) counts every agent's vectors; ``length`` stays in steps.
+(docs/design.md §2) counts every agent's vectors; ``length`` stays in steps.
+
+With ``record_states=True`` the trajectory also keeps the env's state before
+every step and the step's physical action (``states``, ``actions``): what the
+web page draws (:mod:`april_jax.person.views`) is then the demonstrated
+trajectory itself, never a re-implementation of this loop.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import jax
 import jax.numpy as jnp
 
 from april_jax.core.policy import MLPPolicy
-from april_jax._checks import check_positive_int
+from april_jax._checks import check_bool, check_int, check_positive_int
 
 
 class Trajectory(NamedTuple):
@@ -43,6 +48,11 @@ class Trajectory(NamedTuple):
       length: (P, K) int32, number of valid steps.
       outcome: the env's named outcome, leaves of shape (P, K).
       final_state: the env's state after the last step, leaves (P, K).
+      states: with ``record_states``, the env's state before step t, leaves
+        (P, K, T, ...) (the state after the last valid step is ``states`` at
+        index ``length``, or ``final_state`` when ``length`` = T); otherwise None.
+      actions: with ``record_states``, the physical action of step t, (P, K,
+        T, action_dim) or (P, K, T, N, action_dim) for N agents; otherwise None.
     """
 
     sensorimotor: jax.Array
@@ -50,20 +60,41 @@ class Trajectory(NamedTuple):
     length: jax.Array
     outcome: Any
     final_state: Any
+    states: Any = None
+    actions: Any = None
 
 
 _CONTRACT = ("reset", "step", "horizon", "observation", "is_done", "policy_input",
              "action_from_output", "sensorimotor", "outcome", "check_params")
 
 
-def _check(env, policy, thetas, key, params, num_trajectories):
-    # The algorithm meets environments through the contract of envs/base.py
-    # (duck-typed: a user's own environment need not subclass anything).
+def check_env(env: Any, where: str) -> None:
+    """Raise ``TypeError`` unless ``env`` follows the environment contract.
+
+    The algorithm meets environments through the contract of ``envs/base.py``,
+    duck-typed: a user's own environment need not subclass anything, but it
+    needs the contract's methods.
+
+    Args:
+      env: what the user gave as the env.
+      where: the function or class the message names, e.g. ``"run"``.
+
+    Raises:
+      TypeError: ``env`` is a name (a string: ``envs.make(name)`` builds the
+        env) or lacks a method of the contract.
+    """
+    if isinstance(env, str):
+        raise TypeError(f"{where}: env must be an environment, got the string {env!r}; build "
+                        f"one with env, params = envs.make({env!r})")
     missing = [m for m in _CONTRACT if not callable(getattr(env, m, None))]
     if missing:
         raise TypeError(
-            f"rollout: env {type(env).__name__} does not follow the environment contract "
-            f"(envs/base.py); missing: {', '.join(missing)}")
+            f"{where}: env must be an environment following the contract of envs/base.py "
+            f"(envs.make(name) builds one); {type(env).__name__} is missing: {', '.join(missing)}")
+
+
+def _check(env, policy, thetas, key, params, num_trajectories):
+    check_env(env, "rollout")
     if not isinstance(policy, MLPPolicy):
         raise TypeError(f"rollout: policy must be an MLPPolicy, got {type(policy).__name__}")
     if policy.num_inputs != env.obs_dim or policy.num_outputs != env.action_dim:
@@ -98,6 +129,7 @@ def rollout(
     num_trajectories: int = 1,
     common_random_numbers: bool = False,
     early_exit_chunk: int | None = None,
+    record_states: bool = False,
 ) -> Trajectory:
     """Roll out P policies for K trajectories each, over the env's horizon.
 
@@ -113,6 +145,9 @@ def rollout(
         has ended and stop then (static). ``None``: 50 for horizons above 100,
         else no check; ``0``: never stop early (one plain scan). The result is
         the same either way; only the time differs.
+      record_states: also return every step's state and action
+        (``Trajectory.states``, ``.actions``; static). The trajectory is the
+        same; the loop is then one plain scan over the horizon.
 
     Returns:
       A :class:`Trajectory` with axes (P, K, T, ...).
@@ -121,13 +156,10 @@ def rollout(
     :func:`rollout_jit`, jitted once per (env, policy, K, CRN, horizon).
     """
     _check(env, policy, thetas, key, params, num_trajectories)
-    if early_exit_chunk is not None and (
-            isinstance(early_exit_chunk, bool) or not isinstance(early_exit_chunk, int)
-            or early_exit_chunk < 0):
-        raise ValueError(
-            f"rollout: early_exit_chunk must be None or an integer >= 0, got {early_exit_chunk!r}")
+    check_int("early_exit_chunk", early_exit_chunk, 0, "rollout", allow_none=True)
+    check_bool("record_states", record_states, "rollout")
     return rollout_jit(env, policy, thetas, key, params, num_trajectories,
-                       common_random_numbers, early_exit_chunk)
+                       common_random_numbers, early_exit_chunk, record_states)
 
 
 def num_agents(env: Any) -> int:
@@ -170,9 +202,10 @@ def _chunked_scan(body, carry, is_done, horizon, chunk, batch, sm_dim):
     return carry, tuple(a[:horizon] for a in sm)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 5, 6, 7))
+@functools.partial(jax.jit, static_argnums=(0, 1, 5, 6, 7, 8))
 def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
-                common_random_numbers=False, early_exit_chunk=None) -> Trajectory:
+                common_random_numbers=False, early_exit_chunk=None,
+                record_states=False) -> Trajectory:
     """:func:`rollout` without input validation (for use inside jitted code)."""
     num_policies = thetas.shape[0]
     k = num_trajectories
@@ -215,11 +248,18 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
         sm = sensorimotor(obs, action)
         live = ~is_done(state)
         nxt = step(fold_in(keys, t), state, action)
-        return (nxt.state, length + live), tuple(sm[..., j].reshape(-1) for j in range(sm_dim))
+        sm = tuple(sm[..., j].reshape(-1) for j in range(sm_dim))
+        if record_states:
+            return (nxt.state, length + live), (sm, state, action)
+        return (nxt.state, length + live), sm
 
     carry = (reset(keys).state, jnp.zeros(batch, jnp.int32))
     chunk = _chunk_length(horizon, early_exit_chunk)
-    if chunk >= horizon:
+    states = actions = None
+    if record_states:  # every step's state: the plain scan
+        (final, length), (sm, states, actions) = jax.lax.scan(
+            body, carry, jnp.arange(horizon, dtype=jnp.int32))
+    elif chunk >= horizon:
         (final, length), sm = jax.lax.scan(
             body, carry, jnp.arange(horizon, dtype=jnp.int32))
     else:
@@ -248,4 +288,6 @@ def rollout_jit(env, policy, thetas, key, params, num_trajectories=1,
         length=unflat(length),
         outcome=jax.tree.map(unflat, outcome),
         final_state=jax.tree.map(unflat, final),
+        states=None if states is None else jax.tree.map(lambda x: unflat(x, True), states),
+        actions=None if actions is None else unflat(actions, True),
     )

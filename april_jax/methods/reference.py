@@ -1,22 +1,18 @@
-"""The reference (expert) policy of the IRL baseline, found once and cached (SPEC §6).
+"""The reference (expert) policy of the IRL baseline, found once and cached (docs/design.md §6).
 
 Inverse RL needs an expert demonstration; the paper's expert is a person, ours
 is a near-optimal policy for the env's *true* objective, found by a long
 search and stored on disk so every study demonstrates the same expert.
 
 The search maximises a scalar fitness that respects the emulated expert's
-order (``env.prefers``), one trajectory score ``s`` averaged over a fixed set
-of rollouts (common random numbers, so the fitness is a deterministic
-function of θ):
-
-* mountain car: ``s = −steps`` if the car reached the top, else
-  ``−max_steps − max_steps · (goal − highest position)``: any trajectory
-  that reaches the top beats every one that does not, sooner beats later,
-  and higher beats lower among the failures;
-* cancer and the swarm: the env's own ``score(outcome, params)``
-  (cancer: ``−(M + W)_final`` under the paper's expert; with
-  ``preference="survival"`` a death scores below every survivor, later deaths
-  above earlier ones, so the mean over rollouts puts the survival rate first).
+order (``env.prefers``): the env's own trajectory score ``score(outcome,
+params)`` (an optional method of the env contract, :mod:`envs.base`; larger is
+better) averaged over a fixed set of rollouts (common random numbers, so the
+fitness is a deterministic function of θ). Mountain car scores ``−steps`` and
+every failure below every success; cancer ``−(M + W)_final`` (with
+``preference="survival"`` a death scores below every survivor, so the mean
+over rollouts puts the survival rate first); the swarm minus its metric; the
+adapters the return.
 
 The optimiser is :func:`april_jax.core.es.one_plus_lambda` (several chains side by
 side, all from θ ~ N(0, I)) with a σ floor, run for ``rounds`` independent
@@ -27,7 +23,7 @@ stored beside θ.
 Cache: one small ``.npz`` per (env, params) holding ``theta`` (n,) float32
 and ``meta``, a JSON string (env name, every params field, the policy's
 shape, the search settings, the measured performance, a format version). It
-is written atomically (temporary file + ``os.replace``) and read with
+is written atomically (temporary file, fsync, rename) and read with
 ``allow_pickle=False``; a file whose metadata does not match the request is
 regenerated. The default location is the package's ``data/`` folder, which
 ships the references of mountain car and of cancer at σ ∈ {0, 0.05, 0.1, 0.2}.
@@ -41,7 +37,6 @@ import math
 import numbers
 import os
 import re
-import tempfile
 import warnings
 from typing import Any
 
@@ -51,9 +46,11 @@ import numpy as np
 
 from april_jax.core import es
 from april_jax._checks import check_int
+from april_jax._io import save_npz_atomic
 from april_jax.core.evaluate import evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout_jit
+from envs.base import offers
 
 __all__ = [
     "FORMAT_VERSION",
@@ -92,7 +89,7 @@ class ReferenceSearch:
         σ = 0.1 three rounds of the cancer search all ended in a policy that
         never cures, mean final M + W 2.72, where the sixth found a better one).
       sigma0: initial step size; sigma_min: its floor (restarts exploration
-        instead of letting σ collapse, SPEC §4).
+        instead of letting σ collapse, docs/design.md §4).
       init_std: every chain starts from θ ~ N(0, init_std² I).
       eval_rollouts: rollouts per fitness evaluation (a fixed set, common to
         all candidates); ``None``: 1 for a deterministic env, 256 otherwise.
@@ -178,28 +175,22 @@ class Reference:
 
 
 def has_trajectory_score(env: Any) -> bool:
-    """Whether :func:`trajectory_score` knows ``env`` (a paper task, or ``env.score``)."""
-    return hasattr(env, "score") or env.name == "mountain_car"
+    """Whether ``env`` has a trajectory score: the contract's optional
+    ``score(outcome, params)`` (:func:`envs.base.offers`)."""
+    return offers(env, "score")
 
 
 def trajectory_score(env: Any, outcome: Any, params: Any) -> jax.Array:
-    """Per-trajectory score ``s`` (larger is better; module docstring).
+    """Per-trajectory score ``s``, larger is better: ``env.score(outcome, params)``
+    as float32, in the env's own units (steps, M + W), consistent with ``env.prefers``.
 
-    In the env's own units (steps, M + W), consistent with ``env.prefers``. An
-    env of the user's may define ``score(outcome, params)`` itself.
+    Raises:
+      ValueError: ``env`` has no ``score`` (:func:`has_trajectory_score`).
     """
-    if hasattr(env, "score"):
-        return jnp.asarray(env.score(outcome, params), jnp.float32)
-    if env.name == "mountain_car":
-        horizon = float(env.horizon(params))
-        fail = -horizon - horizon * (params.goal_position - outcome.max_position)
-        return jnp.where(outcome.reached, -outcome.steps.astype(jnp.float32), fail)
-    raise ValueError(
-        f"reference: no reference fitness for env {env.name!r}; known: 'mountain_car', "
-        f"or an env with a score(outcome, params) method")
-
-
-_trajectory_score = trajectory_score  # the name before it was public
+    if not offers(env, "score"):
+        raise ValueError(f"reference: no reference fitness for env {env.name!r}; give it "
+                         f"a score(outcome, params) method (larger is better)")
+    return jnp.asarray(env.score(outcome, params), jnp.float32)
 
 
 def reference_fitness(env: Any, policy: MLPPolicy, thetas: jax.Array, key: jax.Array,
@@ -211,7 +202,7 @@ def reference_fitness(env: Any, policy: MLPPolicy, thetas: jax.Array, key: jax.A
     ``num_rollouts`` static.
     """
     traj = rollout_jit(env, policy, thetas, key, params, num_rollouts, True, None)
-    return jnp.mean(_trajectory_score(env, traj.outcome, params), axis=-1)
+    return jnp.mean(trajectory_score(env, traj.outcome, params), axis=-1)
 
 
 def _search_round(env, policy, params, key, fit_key, num_rollouts, config, start=None):
@@ -364,22 +355,10 @@ def _read(path: str) -> Reference | None:
 
 
 def _write(path: str, ref: Reference) -> None:
-    """Write atomically: a temporary file in the same folder, then ``os.replace``."""
-    folder = os.path.dirname(path) or "."
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp_", suffix=".npz")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, theta=np.asarray(ref.theta, np.float32),
-                     meta=np.asarray(json.dumps(ref.meta, sort_keys=True)))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)                  # mkstemp's 0600 is too private
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    """Write atomically (:func:`april_jax._io.save_npz_atomic`: a temporary file
+    beside it, fsync, rename), with the permissions a plain ``open`` gives."""
+    save_npz_atomic(path, theta=np.asarray(ref.theta, np.float32),
+                    meta=np.asarray(json.dumps(ref.meta, sort_keys=True)))
 
 
 def _matches(ref: Reference, expected: dict, n: int) -> bool:
@@ -410,8 +389,7 @@ def reference_policy(env: Any, params: Any, *, cache_dir: str | None = None,
     minute on a 2-core CPU) and written to the cache.
 
     Args:
-      env: ``mountain_car``, ``cancer`` or an env with ``score(outcome, params)``
-        (the swarm: minus its metric).
+      env: an env with ``score(outcome, params)`` (every env of the project).
       params: the env's params (every field keys the cache).
       cache_dir: folder of the cache files; default :data:`DEFAULT_CACHE_DIR`.
       regenerate: search again even if a matching file exists.
@@ -427,8 +405,8 @@ def reference_policy(env: Any, params: Any, *, cache_dir: str | None = None,
         raise ValueError(f"reference_policy: search must be a ReferenceSearch, got {type(search).__name__}")
     if not has_trajectory_score(env):
         raise ValueError(
-            f"reference_policy: no reference fitness for env {env.name!r}; known: 'mountain_car', "
-            "'cancer' and any env with a score(outcome, params) method (the swarm)")
+            f"reference_policy: no reference fitness for env {env.name!r}; give it a "
+            "score(outcome, params) method (larger is better)")
     policy = MLPPolicy.for_env(env) if policy is None else policy
     if not regenerate:
         ref = load_reference(env, params, cache_dir=cache_dir, search=search, policy=policy)

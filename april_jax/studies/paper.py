@@ -6,7 +6,7 @@ when ``out`` is given, resumable). Results go to ``out/results.csv`` in the
 tidy format of :mod:`april_jax.studies.report`, figures to ``out/*.png``, and the
 summary tables (mean ± standard error, median, success rate) are printed.
 
-``benchmarks/fig2_cancer.py``, ``benchmarks/fig3_mountain_car.py``, ``april run``
+``benchmarks/paper/fig2_cancer.py``, ``benchmarks/paper/fig3_mountain_car.py``, ``april run``
 and ``april reproduce`` are thin command lines over this module.
 """
 
@@ -27,21 +27,21 @@ from april_jax.methods.loop import APRILConfig, APRILMethod
 from april_jax.core.policy import MLPPolicy
 
 __all__ = ["LABELS", "METHODS", "make_method", "run_method", "fig2", "fig3", "swarm",
-           "IRL_BUDGET", "IRL_ITERATIONS", "NOISE_LEVELS", "SUCCESS", "SWARM_METHODS"]
+           "IRL_BUDGET", "IRL_ITERATIONS", "NOISE_LEVELS", "SWARM_METHODS", "success_threshold"]
 
 METHODS = ("april", "irl", "irl-goal", "cmaes", "onebit", "april-utility")
 """Method names of ``april run --method`` and the studies."""
 
 LABELS = {"april": "APRIL", "irl": "IRL", "irl-goal": "IRL+terminal+closest",
           "cmaes": "CMA-ES", "onebit": "(1+1)-ES one-bit", "april-utility": "APRIL, plain J_t"}
-"""``irl`` is SPEC §6's reading; ``irl-goal`` its strongest honest variant: a
+"""``irl`` is docs/design.md §6's reading; ``irl-goal`` its strongest honest variant: a
 terminal feature (the goal on mountain car, death on cancer) and Abbeel & Ng's
 final selection of the policy closest to μ_E (see :mod:`april_jax.methods.irl`)."""
 
 IRL_BUDGET = 2000
 """Fig. 2's policy-search budget per iteration of ``irl-goal`` (the strongest
 honest IRL): with APRIL's 200 the search falls short of the reference on its
-own objective; 2000 closes that gap (benchmarks/irl_cancer.py, docs/cancer.md)."""
+own objective; 2000 closes that gap (benchmarks/studies/irl_cancer.py, docs/cancer.md)."""
 
 IRL_ITERATIONS = 10
 """Fig. 2's IRL iterations (its claims concern iterations 2 and 7)."""
@@ -49,21 +49,21 @@ IRL_ITERATIONS = 10
 NOISE_LEVELS = (0.0, 0.05, 0.1, 0.2)
 """Fig. 2's noise levels σ of the cancer dynamics."""
 
-SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
-"""Success: reached the top (steps < 1000); M + W < 0.1 (SPEC §7)."""
-
-
 def success_threshold(env: Any) -> tuple[str, float]:
-    """``(op, value)`` of :data:`SUCCESS` for ``env``; the swarm's by its target
-    (aggregation: spread < 0.3; dispersion: value = −nn distance < −3); an env
-    with its own ``success_threshold()`` (the gymnax and brax adapters) gives it."""
-    if hasattr(env, "success_threshold"):
-        return env.success_threshold()
-    if env.name == "swarm":
-        from envs.swarm import AGGREGATED, DISPERSED
+    """``(op, value)`` on the metric that counts as a success for ``env``: the
+    env's own ``success_threshold()`` (an optional method of the env contract,
+    :mod:`envs.base`; mountain car: steps < 1000, cancer: M + W < 0.1, the swarm
+    by its target, the adapters the solved return; docs/design.md §7).
 
-        return ("<", AGGREGATED) if env.target == "aggregation" else ("<", -DISPERSED)
-    return SUCCESS[env.name]
+    Raises:
+      ValueError: ``env`` has no ``success_threshold()``.
+    """
+    from envs.base import offers
+
+    if not offers(env, "success_threshold"):
+        raise ValueError(f"success_threshold: env {env.name!r} has no success_threshold() "
+                         "method ((op, value) on its metric)")
+    return env.success_threshold()
 
 
 def make_method(name: str, env: Any, points: int, *, budget: int = 200,
@@ -76,15 +76,15 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
     ``budget`` the self-training (APRIL) and policy-search (IRL) budget,
     ``expert`` APRIL's jittable expert (default the env's emulated one),
-    ``capacity`` the cluster buffer K_max of APRIL and IRL (default 128, SPEC §2),
+    ``capacity`` the cluster buffer K_max of APRIL and IRL (default 128, docs/design.md §2),
     ``irl_budget`` the policy-search budget per iteration of ``irl-goal``, the
-    strongest honest IRL (default ``budget``; ``irl``, SPEC §6's reading,
+    strongest honest IRL (default ``budget``; ``irl``, docs/design.md §6's reading,
     always uses ``budget``), ``best`` APRIL's best rule
     (:data:`april_jax.methods.loop.BEST_RULES`; default ``APRILConfig``'s), ``equal``
     what APRIL does with an "equal" answer (:data:`april_jax.methods.loop.EQUAL_RULES`),
     ``criterion`` APRIL's self-training criterion (:data:`april_jax.methods.loop.CRITERIA`;
     default ``"aeus"``, ``"utility"`` for ``april-utility``), ``eps`` the ε of
-    APRIL's sensorimotor clusters (default ``APRILConfig``'s, SPEC §2's 0.5).
+    APRIL's sensorimotor clusters (default ``APRILConfig``'s, docs/design.md §2's 0.5).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
@@ -119,7 +119,7 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     if name == "cmaes":
         from april_jax.methods.cmaes import CMAESMethod
         return CMAESMethod.for_env(env, policy)
-    from april_jax.methods.cmaes import OneBitMethod
+    from april_jax.methods.onebit import OneBitMethod
     return OneBitMethod.for_env(env, policy)
 
 
@@ -143,7 +143,7 @@ def run_method(name: str, env: Any, params: Any, setting: str, *, runs: int, poi
 
 
 def add_study_arguments(ap, out: str) -> None:
-    """The command-line flags the study scripts share (``benchmarks/fig*.py``)."""
+    """The command-line flags the study scripts share (``benchmarks/paper/fig*.py``)."""
     ap.add_argument("--runs", type=int, default=101)
     ap.add_argument("--iterations", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
@@ -201,32 +201,6 @@ def check_study_arguments(ap, args) -> None:
         start_distributed(ap, args)
 
 
-#: Health counts printed as an information line, not a column of the table:
-#: AEUS solves left at float32's floor (APRILConfig.solver); re-solving them in
-#: float64 changed no self-training choice (benchmarks/unconverged.py).
-_INFORMATIONAL_HEALTH = ("unconverged",)
-
-
-def _print_health(curves) -> None:
-    """The health table of real trouble, then one information line per
-    :data:`_INFORMATIONAL_HEALTH` count that is nonzero somewhere."""
-    table = report.health_table([report.Curve(
-        c.method, c.setting, c.value, c.extras,
-        {k: v for k, v in c.health.items() if k not in _INFORMATIONAL_HEALTH})
-        for c in curves])
-    if table:
-        print("numerical health (runs affected / runs, total count (largest in one run)):")
-        print(table)
-    for k in _INFORMATIONAL_HEALTH:
-        cells = [f"{c.method} {c.setting}: {int(np.sum(v > 0))}/{v.size} runs, {int(v.sum())} "
-                 f"({int(v.max())})" for c in curves
-                 if (v := c.health.get(k)) is not None and v.size and v.max() > 0]
-        if cells:
-            print(f"info, not a fault: {report.HEALTH_LABELS[k]} (AEUS, at float32's floor; "
-                  f"re-solved in float64 they changed no self-training choice on cancer, "
-                  f"benchmarks/unconverged.py): " + "; ".join(cells))
-
-
 def _finish(out: str | None, name: str, curves: list[report.Curve], panels,
             ylabel: str) -> None:
     if out is None or not is_writer():
@@ -271,8 +245,8 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
             row.append(c)
         curves += row
         panels.append((f"cancer, noise σ = {s:g}", row))
-    print(report.summary_table(curves, SUCCESS["cancer"], extra="survival"))
-    _print_health(curves)
+    print(report.summary_table(curves, success_threshold(env), extra="survival"))
+    report.print_health(curves)
     _finish(out, "fig2_cancer", curves, panels, "final M + W of the best policy")
     return curves
 
@@ -292,8 +266,8 @@ def fig3(*, runs: int = 101, iterations: int = 40, seed: int = 0,
                             budget=budget)
         print(f"  mountain car {c.method}: {runs} runs x {iterations} in {sec:.1f} s")
         curves.append(c)
-    print(report.summary_table(curves, SUCCESS["mountain_car"]))
-    _print_health(curves)
+    print(report.summary_table(curves, success_threshold(env)))
+    report.print_health(curves)
     _finish(out, "fig3_mountain_car", curves, [("mountain car", curves)],
             "steps to the top of the best policy (1000: never)")
     return curves
@@ -305,7 +279,7 @@ SWARM_METHODS = ("april", "cmaes", "irl")
 
 SWARM_CAPACITY = 256
 """The swarm study's cluster buffer K_max (APRIL and IRL): eight robots' pooled
-vectors outgrow SPEC §2's 128 (dispersion overflowed it in 2 of 21 APRIL runs
+vectors outgrow docs/design.md §2's 128 (dispersion overflowed it in 2 of 21 APRIL runs
 and stopped IRL within 40 queries)."""
 
 SWARM_SNAPSHOTS = (1, 10, 20, 40)
@@ -496,7 +470,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
                   + (f"{f.mean():.3f} ({np.median(f):.3f})" if f is not None else
                      f"{info['random'][target].mean():.3f} ({np.median(info['random'][target]):.3f})")
                   + " |")
-    _print_health(curves)
+    report.print_health(curves)
     if out is not None and is_writer():
         path = os.path.join(out, "results.csv")
         report.write_csv(path, curves)
