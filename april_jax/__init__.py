@@ -34,8 +34,21 @@ from april_jax.core.rollout import Trajectory, rollout, rollout_jit
 from april_jax.driver import Results, drive, run, use_compile_cache, use_host_devices
 from april_jax.methods import experts
 from april_jax.methods.cmaes import CMAESMethod
-from april_jax.methods.experts import (EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, Equal,
-                                       Mistake, Myopic, NoisyExpert, Rational, SimTeacher, Skip)
+from april_jax.methods.experts import (
+                                       EQUAL,
+                                       NO,
+                                       SKIP,
+                                       YES,
+                                       BoltzmannExpert,
+                                       EmulatedExpert,
+                                       Equal,
+                                       Mistake,
+                                       Myopic,
+                                       NoisyExpert,
+                                       Rational,
+                                       SimTeacher,
+                                       Skip,
+)
 from april_jax.methods.irl import IRLConfig, IRLMethod
 from april_jax.methods.loop import APRILConfig, APRILMethod, APRILState, Proposal
 from april_jax.methods.onebit import OneBitMethod

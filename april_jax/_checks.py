@@ -12,8 +12,7 @@ from typing import Any
 
 import jax.numpy as jnp
 
-from envs.base import (check_bool, check_choice, check_int, check_positive_int, check_real,
-                       pytree_dataclass)
+from envs.base import check_bool, check_choice, check_int, check_positive_int, check_real, pytree_dataclass
 
 __all__ = ["check_bool", "check_choice", "check_int", "check_positive_int", "check_real",
            "float_dtype", "pytree_dataclass"]

@@ -22,12 +22,12 @@ the device count), each device running its runs' whole iteration on its own.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import json
 import os
 import sys
 import time
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -332,7 +332,8 @@ def drive(method: Any, key: jax.Array, params: Any, runs: int, points: int, *,
 
     multi = jax.process_count() > 1
     if n_dev > 1:
-        from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+        from jax.sharding import Mesh, NamedSharding
+        from jax.sharding import PartitionSpec as P
         mesh = Mesh(np.array(jax.devices()[:n_dev]), ("runs",))
         sharding = NamedSharding(mesh, P("runs"))
         state = _to_global(state, sharding) if multi else jax.device_put(state, sharding)

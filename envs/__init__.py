@@ -28,16 +28,16 @@ from envs.base import (
 )
 from envs.cancer import PREFERENCES as CANCER_PREFERENCES
 from envs.cancer import Cancer, CancerOutcome, CancerParams, CancerState
-from envs.myopic import Discounted, DiscountedOutcome, has_step_score
 from envs.gymnax_adapter import GymnaxEnv, GymnaxOutcome, GymnaxState, from_gymnax
-from envs.swarm import TARGETS as SWARM_TARGETS
-from envs.swarm import Swarm, SwarmOutcome, SwarmParams, SwarmState
 from envs.mountain_car import (
     MountainCar,
     MountainCarOutcome,
     MountainCarParams,
     MountainCarState,
 )
+from envs.myopic import Discounted, DiscountedOutcome, has_step_score
+from envs.swarm import TARGETS as SWARM_TARGETS
+from envs.swarm import Swarm, SwarmOutcome, SwarmParams, SwarmState
 
 _REGISTRY = {
     "mountain_car": MountainCar,

@@ -246,9 +246,10 @@ class PhysicalView(NamedTuple):
     """What the web page draws of one trajectory (:meth:`Environment.physical_view`).
 
     Attributes:
-      kind: the page's scene: ``"mountain_car"`` (the car on its hill, needs
-        ``scene["hill"]``), ``"cancer"`` (a patient's months, ``scene["death"]``),
-        ``"swarm"`` (robots on a plane, ``scene["robots"]``, ``"radius"``,
+      kind: the scene the page draws, named by what it shows (the page knows
+        scenes, not envs): ``"hill"`` (a car on a hill curve, needs
+        ``scene["hill"]``), ``"patient"`` (a patient's months, ``scene["death"]``),
+        ``"plane"`` (robots on a plane, ``scene["robots"]``, ``"radius"``,
         ``"extent"``) or ``"series"`` (the series alone).
       time: the clock: ``name`` is its label (``"step"``, ``"month"``), one
         value per frame.
@@ -404,7 +405,7 @@ class Environment(Generic[State, Params, Outcome]):
         ``op`` one of ``"<"``, ``"<="`` (optional; the studies' tables)."""
         raise NotImplementedError(f"env {self.name!r} has no success_threshold()")
 
-    def physical_view(self, states: State, actions: np.ndarray, params: Params) -> "PhysicalView":
+    def physical_view(self, states: State, actions: np.ndarray, params: Params) -> PhysicalView:
         """What the web page draws of one trajectory, in physical units (optional).
 
         Args:

@@ -109,7 +109,7 @@ def _make_brax(name: str, backend: str, env_kwargs: tuple) -> Any:
         return benvs.get_environment(name, backend=backend, **dict(env_kwargs))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_scales(path: str = SCALES_PATH) -> dict:
     """The shipped scales: ``{name: {"scale": [float per coordinate], ...}}``."""
     if not os.path.exists(path):

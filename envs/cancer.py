@@ -274,7 +274,7 @@ class Cancer(Environment[CancerState, CancerParams, CancerOutcome]):
         tumour, toxicity = np.asarray(states.tumor), np.asarray(states.toxicity)
         top = max(1.0, float(np.nanmax(np.concatenate([tumour, toxicity]))))
         return PhysicalView(
-            kind="cancer",
+            kind="patient",
             time=Series("month", "", np.arange(frames)),
             series=(Series("tumour size M", "", tumour, 0.0, top),
                     Series("toxicity W", "", toxicity, 0.0, top),

@@ -97,7 +97,7 @@ def gymnax_names() -> tuple[str, ...]:
     return tuple(_gymnax().registered_envs)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_scales(path: str = SCALES_PATH) -> dict:
     """The shipped scales: ``{env id: {"scale": [float or null per coordinate], ...}}``."""
     with open(path, encoding="utf-8") as f:

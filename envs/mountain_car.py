@@ -204,7 +204,7 @@ class MountainCar(Environment[MountainCarState, MountainCarParams, MountainCarOu
         action = np.append(np.asarray(actions)[:n].reshape(n, -1)[:, 0], np.nan)
         speed = float(params.max_speed)
         return PhysicalView(
-            kind="mountain_car",
+            kind="hill",
             time=Series("step", "", np.arange(frames)),
             series=(Series("position", "", states.position, lo, hi),
                     Series("velocity", "", states.velocity, -speed, speed),

@@ -456,7 +456,7 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
         spread = np.linalg.norm(pos - centre[:, None], axis=-1).mean(axis=1)
         extent = float(max(np.abs(pos).max() + float(self.radius), 1.0))
         return PhysicalView(
-            kind="swarm",
+            kind="plane",
             time=Series("time", "s", np.arange(frames) * float(self.timestep)),
             series=(Series("spread (mean distance to the centroid)", "", spread, 0.0),),
             scene={"robots": pos, "radius": float(self.radius), "extent": extent})

@@ -178,8 +178,8 @@ def test_april_improves_cartpole_within_10_queries():
     """A few runs of APRIL (small budget) raise CartPole's return within 10
     queries, and the driver traces its step once."""
     import april_jax
-    from april_jax.driver import trace_count
     from april_jax.core.es import ESConfig
+    from april_jax.driver import trace_count
     from april_jax.methods.loop import APRILMethod
 
     env, params = envs.make("gymnax:CartPole-v1")
@@ -276,10 +276,10 @@ def test_a_session_and_the_pages_generic_view_on_a_gymnax_env(tmp_path):
     them step for step (against a rollout made here), and an emulated answer
     is logged."""
     from april_jax import person as ia
-    from april_jax.person import views as web_views
     from april_jax.core.es import ESConfig
-    from april_jax.methods.loop import APRILConfig
     from april_jax.core.rollout import rollout
+    from april_jax.methods.loop import APRILConfig
+    from april_jax.person import views as web_views
 
     env, params = envs.make("gymnax:CartPole-v1")
     log = str(tmp_path / "cp.jsonl")

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from april_jax.ranking import archive as A
 from april_jax.core import behaviour as B
+from april_jax.ranking import archive as A
 from april_jax.ranking import ranksvm
 
 

@@ -115,7 +115,7 @@ def test_results_archive_rejects_bad_runs_and_archiveless_states(res):
             res.archive(bad)
     other = res._replace(state=init_clusters(4, 2))
     with pytest.raises(ValueError, match="has no archive"):
-        other.best_theta
+        _ = other.best_theta
     with pytest.raises(ValueError, match="has no archive"):
         other.archive(0)
 

@@ -13,18 +13,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny_env import Reach
 
 import april_jax
 from april_jax import driver
 from april_jax.core.es import ESConfig
 from april_jax.core.policy import MLPPolicy
-from april_jax.methods import experts
-from april_jax.methods import loop
-from april_jax.methods.experts import (EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert,
-                                       NoisyExpert, SimTeacher)
+from april_jax.methods import experts, loop
+from april_jax.methods.experts import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert, SimTeacher
 from april_jax.methods.loop import APRILConfig, APRILMethod
 from april_jax.ranking import archive, bayes, criteria
-from tiny_env import Reach
 
 ENV = Reach()
 PARAMS = ENV.default_params()

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from april_jax.ranking import archive as A
-from april_jax.ranking import criteria
-from april_jax.ranking import ranksvm
+from april_jax.ranking import criteria, ranksvm
 
 
 def _ranking(key, n, dim, capacity=16):
@@ -140,7 +139,7 @@ def _cvxpy_primal(rows, C=100.0):
 
 
 def _archive_and_its_rows(rng, n, dim):
-    """A Ranking from n demonstrations and, kept by hand (SPEC §1), its rows and u_best."""
+    """A Ranking from n demonstrations and, kept by hand (docs/design.md §1), its rows and u_best."""
     us = rng.dirichlet(np.ones(dim), n).astype(np.float32)
     wins = rng.random(n) < 0.5
     r = A.init_ranking(n + 1, dim)

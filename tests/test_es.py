@@ -42,7 +42,7 @@ def with_holes(thetas, key):
 
 
 def _generations(budget, chains, per_generation):
-    """SPEC §4's budget: the parents once, then whole generations of every chain."""
+    """docs/design.md §4's budget: the parents once, then whole generations of every chain."""
     g = 0
     while chains + (g + 1) * chains * per_generation <= budget:
         g += 1

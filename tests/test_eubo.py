@@ -10,16 +10,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny_env import Reach
 
 import april_jax
-from april_jax.ranking import archive
-from april_jax.ranking import bayes
-from april_jax.ranking import criteria
 from april_jax.core.es import ESConfig
 from april_jax.core.evaluate import evaluate
-from april_jax.methods.loop import CRITERIA, APRILConfig, APRILMethod
 from april_jax.core.policy import MLPPolicy
-from tiny_env import Reach
+from april_jax.methods.loop import CRITERIA, APRILConfig, APRILMethod
+from april_jax.ranking import archive, bayes, criteria
 
 D, N = 6, 10          # ranking dim and capacity (9 rows, 7 of them used)
 PRIVATE = 2           # candidates' private dims

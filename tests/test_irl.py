@@ -13,11 +13,10 @@ import pytest
 
 import envs
 from april_jax.core import es
-from april_jax.methods import irl
-from april_jax.methods import reference
 from april_jax.core.evaluate import evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout_jit
+from april_jax.methods import irl, reference
 
 # Small shapes: mountain car cut to 200 steps (the shipped reference reaches the
 # top in about 100), a tiny policy search.

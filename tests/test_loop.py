@@ -6,16 +6,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny_env import Reach
 
 import april_jax
 from april_jax import driver
 from april_jax.core.es import ESConfig, one_plus_lambda
 from april_jax.core.evaluate import evaluate
-from april_jax.methods.experts import EmulatedExpert, NoisyExpert
-from april_jax.methods.loop import APRILConfig, APRILMethod
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout
-from tiny_env import Reach
+from april_jax.methods.experts import EmulatedExpert, NoisyExpert
+from april_jax.methods.loop import APRILConfig, APRILMethod
 
 ENV = Reach()
 PARAMS = ENV.default_params()

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 import envs
-from april_jax.methods import reference
 from april_jax.core.policy import MLPPolicy
+from april_jax.methods import reference
 
 TINY = reference.ReferenceSearch(budget=22, popsize=10, chains=1, rounds=1, seed=1,
                                  eval_rollouts=8)

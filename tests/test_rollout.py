@@ -116,7 +116,7 @@ def test_no_retrace_when_only_values_change():
     rollout(env, pol, thetas, jax.random.key(0), params, 2)
     before = rollout_jit._cache_size()
     for i in range(3):
-        rollout(env, pol, thetas + i, jax.random.key(i), 
+        rollout(env, pol, thetas + i, jax.random.key(i),
                 dataclasses.replace(params, noise_std=0.05 * i, tumor0=1.0 + i), 2)
     assert rollout_jit._cache_size() == before
     # A new horizon is a new shape: it compiles once more, as it must.

@@ -1,13 +1,13 @@
-"""The self-training step size σ0 follows the policy's dimension (SPEC §4)."""
+"""The self-training step size σ0 follows the policy's dimension (docs/design.md §4)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import envs
 from april_jax.core.es import ESConfig, one_plus_lambda, scaled_sigma0
 from april_jax.core.policy import MLPPolicy
-import envs
 
 
 def test_rule_is_half_at_mountain_car_and_grows_in_proportion():
@@ -16,7 +16,7 @@ def test_rule_is_half_at_mountain_car_and_grows_in_proportion():
     assert scaled_sigma0(2 * 37) == pytest.approx(1.0, rel=1e-12)
     n_mc = MLPPolicy.for_env(envs.make("mountain_car")[0]).num_params
     n_cancer = MLPPolicy.for_env(envs.make("cancer")[0]).num_params
-    assert (n_mc, n_cancer) == (37, 397)  # the paper's networks (SPEC §5)
+    assert (n_mc, n_cancer) == (37, 397)  # the paper's networks (docs/design.md §5)
     assert ESConfig().sigma0 is None
     assert ESConfig().sigma0_for(n_mc) == pytest.approx(0.5)
     assert ESConfig(sigma0=0.3).sigma0_for(n_cancer) == 0.3

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from april_jax.studies import report
 from april_jax.studies import paper as studies
+from april_jax.studies import report
 
 
 def test_fig2_runs_irl_for_its_own_iterations_with_its_budget(monkeypatch):

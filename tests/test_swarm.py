@@ -19,8 +19,6 @@ from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout
 from envs.swarm import Swarm, SwarmParams
 
-
-
 # ----------------------------------------------------------------- contract
 
 
@@ -207,8 +205,8 @@ def test_swarm_study_learns_dispersion_and_writes_its_files(tmp_path):
     """APRIL, from preferences alone, beats random policies on the swarm; the
     study writes its CSV, curves, paths picture and GIF."""
     pytest.importorskip("matplotlib")
-    from april_jax.studies import report
     from april_jax.studies import paper as studies
+    from april_jax.studies import report
 
     out = tmp_path / "swarm"
     info = studies.swarm(("dispersion",), runs=2, iterations=6, methods=("april",),

@@ -14,14 +14,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny_env import Reach, ReachOutcome
 
 import april_jax
-from april_jax.methods import experts as teachers
 from april_jax.core.es import ESConfig
-from april_jax.methods.experts import (EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert,
-                                       NoisyExpert)
+from april_jax.methods import experts as teachers
+from april_jax.methods.experts import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert
 from april_jax.methods.loop import APRILConfig
-from tiny_env import Reach, ReachOutcome
 
 
 @dataclasses.dataclass(frozen=True)

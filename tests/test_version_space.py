@@ -441,7 +441,7 @@ def test_screened_select_eeus_is_exact_when_the_argmax_is_a_finalist():
     full = np.asarray(vs.eeus(samples, pool, u_best))
     rough = np.asarray(vs.eeus(samples[::4], pool, u_best))
     hits = 0
-    for trial in range(20):
+    for _trial in range(20):
         queried = rng.random(60) < 0.3
         exact = int(vs.select_eeus(samples, pool, u_best, queried))
         # every point a finalist: always the exact argmax

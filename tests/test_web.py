@@ -333,7 +333,7 @@ def test_views_retrace_the_judged_trajectory_in_physical_units(tmp_path):
     np.testing.assert_array_equal(tr.sensorimotor, shown.sm)
     np.testing.assert_array_equal(tr.valid, shown.valid)
     v = web_views.view(env, params, s.method.policy, shown)
-    assert v["kind"] == "cancer" and v["frames"] == env.horizon(params) + 1
+    assert v["kind"] == "patient" and v["frames"] == env.horizon(params) + 1
     tumour, tox, dose = (np.array([np.nan if x is None else x for x in series["values"]],
                                   float) for series in v["series"])
     assert tumour[0] == pytest.approx(params.tumor0) and tox[0] == pytest.approx(params.toxicity0)
@@ -356,7 +356,7 @@ def test_mountain_car_view_shows_the_car_on_its_hill(tmp_path):
     env, params = s.env, s.params
     v = web_views.view(env, params, s.method.policy, s.best)
     pos = np.array(v["series"][0]["values"], float)
-    assert v["kind"] == "mountain_car" and v["frames"] == s.best.steps + 1 == pos.size
+    assert v["kind"] == "hill" and v["frames"] == s.best.steps + 1 == pos.size
     assert pos[0] == pytest.approx(params.start_position)
     assert params.min_position <= pos.min() and pos.max() == pytest.approx(
         s.best.outcome["max_position"], abs=1e-4)
@@ -383,7 +383,7 @@ def test_swarm_view_shows_the_robots_where_the_physics_put_them():
     tr = web_views.trace(env, policy, theta, key, params)
     np.testing.assert_allclose(tr.sensorimotor.reshape(-1, env.sensorimotor_dim),
                                shown.sm, atol=1e-6)
-    assert v["kind"] == "swarm" and v["frames"] == params.horizon + 1
+    assert v["kind"] == "plane" and v["frames"] == params.horizon + 1
     robots = np.array(v["robots"], float)  # (frames, N, 2)
     np.testing.assert_allclose(robots[0], env.start_positions(jax.random.key(env.layout_seed)),
                                atol=1e-4)
@@ -584,4 +584,4 @@ def test_a_discounted_env_is_viewed_as_the_env_it_wraps():
     shown = ia.Shown(1, np.asarray(theta), {}, None, None, None, key)
     plain = web_views.view(env, params, policy, shown)
     wrapped = web_views.view(envs.Discounted(env, 0.9), params, policy, shown)
-    assert wrapped == plain and plain["kind"] == "cancer"
+    assert wrapped == plain and plain["kind"] == "patient"

@@ -11,7 +11,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from envs.base import Environment, StepResult, pytree_dataclass, static_field
+from envs.base import Environment, pytree_dataclass, static_field
 
 
 @pytree_dataclass

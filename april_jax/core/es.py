@@ -1,6 +1,6 @@
 """The self-training optimiser: a batched (1+λ)-ES with the 1/5th success rule.
 
-SPEC §4 [default]. The paper does not name its optimiser; ours is a
+docs/design.md §4 [default]. The paper does not name its optimiser; ours is a
 (1+λ)-ES, λ = 10, started from the best demonstration's θ with σ0 scaled by
 the policy's dimension (0.5 on mountain car, 5.36 on cancer: :func:`scaled_sigma0`), plus
 ``restarts`` extra chains started from θ ~ N(0, I), all inside one budget of
@@ -18,7 +18,7 @@ One generation of a chain with parent ``x`` (fitness ``f``) and step ``σ``::
 (Rechenberg's rule with Schwefel's constant, applied every generation.) An
 offspring that ties its parent is accepted and counts as a success: without it
 a chain whose offspring all map to the same behaviour vector never moves and
-σ collapses (SPEC §4). ``sigma_min`` is an optional floor (the cure SPEC §4
+σ collapses (docs/design.md §4). ``sigma_min`` is an optional floor (the cure docs/design.md §4
 suggests for large budgets).
 
 Budget accounting: the parents are evaluated once (``chains`` evaluations),
@@ -33,7 +33,8 @@ Everything is a pure function of its inputs and a key: jit- and vmap-able
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -45,7 +46,7 @@ __all__ = ["ESConfig", "ESResult", "SIGMA0_REFERENCE", "one_plus_lambda",
 
 SIGMA0_REFERENCE: tuple[float, int] = (0.5, 37)
 """``(σ0, n)`` anchoring :func:`scaled_sigma0`: σ0 = 0.5 at mountain car's 37
-parameters, where it was tuned (SPEC §4)."""
+parameters, where it was tuned (docs/design.md §4)."""
 
 
 def scaled_sigma0(num_params: int) -> float:
@@ -81,7 +82,7 @@ class ESConfig:
         dimension n, :func:`scaled_sigma0` (0.5 at n = 37).
       restarts: extra chains started from θ ~ N(0, I) (≥ 0).
       accept_ties: an offspring equal to its parent counts as a success and
-        replaces it (SPEC §4 default); ``False`` is the strict ablation.
+        replaces it (docs/design.md §4 default); ``False`` is the strict ablation.
       factor: the 1/5th rule's constant c in (0, 1).
       sigma_min: floor of σ (≥ 0; 0 = none).
       init_std: standard deviation of the restart chains' θ ~ N(0, init_std² I).

@@ -1,9 +1,9 @@
-"""The reported performance of a policy: the curve every study plots (SPEC §5).
+"""The reported performance of a policy: the curve every study plots (docs/design.md §5).
 
 The learners never see this: it is the env's true metric, read by the
 experimenter. For a deterministic env one rollout gives it exactly; for a
 stochastic one it is the mean over ``num_rollouts`` evaluation rollouts (100 by
-default, SPEC §5), with the success rate and the env's ``report`` quantities
+default, docs/design.md §5), with the success rate and the env's ``report`` quantities
 (cancer: the survival rate) beside it.
 
 Evaluation rollouts use common random numbers: every policy evaluated with
@@ -41,7 +41,7 @@ class Performance(NamedTuple):
 
 
 def default_eval_rollouts(env: Any) -> int:
-    """100 for a stochastic env, 1 for a deterministic one (SPEC §5)."""
+    """100 for a stochastic env, 1 for a deterministic one (docs/design.md §5)."""
     return 100 if env.stochastic else 1
 
 

@@ -14,7 +14,8 @@ Flat layout (row-major), ``n = I*H + H + H*O + O``::
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -50,7 +51,7 @@ class MLPPolicy:
             check_positive_int(name, getattr(self, name), "MLPPolicy")
 
     @classmethod
-    def for_env(cls, env, num_hidden: int | None = None) -> "MLPPolicy":
+    def for_env(cls, env, num_hidden: int | None = None) -> MLPPolicy:
         """The paper's network for ``env`` (its ``default_hidden`` units)."""
         hidden = env.default_hidden if num_hidden is None else num_hidden
         return cls(env.obs_dim, hidden, env.action_dim)
@@ -61,7 +62,7 @@ class MLPPolicy:
         return i * h + h + h * o + o
 
     def init(self, key: jax.Array, shape: tuple[int, ...] = ()) -> jax.Array:
-        """theta ~ N(0, I), shape ``shape + (num_params,)`` (SPEC §1)."""
+        """theta ~ N(0, I), shape ``shape + (num_params,)`` (docs/design.md §1)."""
         return jax.random.normal(key, (*shape, self.num_params), jnp.float32)
 
     def check_theta(self, theta, where: str = "MLPPolicy") -> None:
@@ -100,7 +101,7 @@ class MLPPolicy:
         hidden = jnp.tanh(x @ wt.w1 + wt.b1)
         return hidden @ wt.w2 + wt.b2
 
-    def batch_major(self, thetas: jax.Array) -> "BatchWeights":
+    def batch_major(self, thetas: jax.Array) -> BatchWeights:
         """Unflatten (B, n) parameters with the batch axis *last*.
 
         Returns :class:`BatchWeights`: one (H, B) array per input for W1,
@@ -115,7 +116,7 @@ class MLPPolicy:
             b2=wt.b2.T,
         )
 
-    def apply_batch(self, weights: "BatchWeights", x: Sequence[jax.Array]) -> jax.Array:
+    def apply_batch(self, weights: BatchWeights, x: Sequence[jax.Array]) -> jax.Array:
         """Raw outputs of B policies, one input each (the rollout's hot loop).
 
         Args:

@@ -33,8 +33,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from april_jax.core.policy import MLPPolicy
 from april_jax._checks import check_bool, check_int, check_positive_int
+from april_jax.core.policy import MLPPolicy
 
 
 class Trajectory(NamedTuple):

@@ -1,8 +1,8 @@
-"""The IRL baseline: Abbeel & Ng's (2004) projection method (SPEC §6).
+"""The IRL baseline: Abbeel & Ng's (2004) projection method (docs/design.md §6).
 
 Inverse RL is given an expert demonstration and matches its *feature
 expectations*. Features are APRIL's own sensorimotor ε-means clusters
-(SPEC §2): the clusters start as those of the expert's trajectories, and each
+(docs/design.md §2): the clusters start as those of the expert's trajectories, and each
 demonstrated policy's new clusters join them, so the feature set grows as in
 APRIL. A trajectory's feature vector ``μ`` (length ``F = K_max + 1``) is::
 
@@ -35,9 +35,9 @@ that created them were committed (every step then lies within ε of a shared
 centre): ``μ`` is a fixed map of the current centres, the same map the
 policy search scores candidates with, so ``μ(reference) = μ_E`` on the
 expert's own noise. Vectors computed earlier are 0 on clusters created later
-(SPEC §2: archived vectors never change).
+(docs/design.md §2: archived vectors never change).
 
-Variants (:class:`IRLConfig`), SPEC §6 asks for IRL as strong as an honest
+Variants (:class:`IRLConfig`), docs/design.md §6 asks for IRL as strong as an honest
 reading allows:
 
 * ``discount`` γ < 1: discounted feature expectations (Abbeel & Ng's μ),
@@ -74,14 +74,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.core import es
 from april_jax._checks import pytree_dataclass
-from april_jax.core.behaviour import (
+from april_jax.core import es
+from april_jax.core.behaviour import behaviour_batch_unchecked as _behaviour_batch_jit
+from april_jax.core.behaviour import commit_unchecked as _commit_impl
+from april_jax.core.clusters import (
     DEFAULT_CAPACITY,
     DEFAULT_EPS,
     Clusters,
-    _behaviour_batch_jit,
-    _commit_impl,
     default_private_capacity,
 )
 from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
@@ -102,7 +102,7 @@ SELECT: tuple[str, ...] = ("last", "closest")
 """Which policy an iteration records: its own θ_i, or the closest to μ_E so far."""
 
 DEFAULT_ES: es.ESConfig = es.ESConfig(popsize=10, budget=200, sigma0=None, restarts=1)
-"""APRIL's self-training settings (SPEC §4), reused by the policy search."""
+"""APRIL's self-training settings (docs/design.md §4), reused by the policy search."""
 
 
 def _bad_int(value: Any, minimum: int) -> bool:
@@ -116,14 +116,14 @@ class IRLConfig:
     Attributes:
       es: the policy search (default: APRIL's self-training, budget 200,
         λ = 10, σ0 by the policy's dimension, one restart chain).
-      discount: γ in (0, 1]; 1 = undiscounted (SPEC default).
+      discount: γ in (0, 1]; 1 = undiscounted (the default, docs/design.md §6).
       terminal_feature: add the terminal coordinate (goal on mountain car,
         death on cancer) and normalise over the horizon (module docstring).
-      select: ``"last"`` (record θ_i, SPEC) or ``"closest"``.
+      select: ``"last"`` (record θ_i, docs/design.md §6) or ``"closest"``.
       num_trajectories: K, trajectories per policy for μ(θ); ``None``: 11 for
         a stochastic env, 1 for a deterministic one (as APRIL's AEUS).
       expert_trajectories: K_E, expert trajectories behind μ_E; ``None``: K.
-      eps: ε of the clusters (SPEC §2 default 0.5).
+      eps: ε of the clusters (docs/design.md §2 default 0.5).
       capacity: K_max, shared cluster capacity (default 128).
       private_capacity: private slots per candidate trajectory; ``None``:
         ``min(64, horizon)``.

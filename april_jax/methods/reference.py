@@ -44,9 +44,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.core import es
 from april_jax._checks import check_int
 from april_jax._io import save_npz_atomic
+from april_jax.core import es
 from april_jax.core.evaluate import evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout_jit
@@ -143,7 +143,7 @@ class ReferenceSearch:
         except ValueError as err:
             raise ValueError(f"ReferenceSearch: {err}") from None
 
-    def for_env(self, env: Any) -> "ReferenceSearch":
+    def for_env(self, env: Any) -> ReferenceSearch:
         """These settings with ``rounds`` resolved for ``env`` (what the cache stores)."""
         if self.rounds is not None:
             return self

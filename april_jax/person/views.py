@@ -121,8 +121,8 @@ def _learner_series(env, tr: Trace) -> list[dict]:
 def view(env, params, policy, shown) -> dict:
     """The page's JSON for one demonstration (a :class:`~april_jax.person.session.Shown`).
 
-    Keys: ``kind`` (the env's scene, e.g. ``mountain_car``, ``cancer``,
-    ``swarm``, or ``series``: plots only), ``frames`` (how many time points to
+    Keys: ``kind`` (the scene, e.g. ``hill``, ``patient``,
+    ``plane``, or ``series``: plots only), ``frames`` (how many time points to
     animate), ``time`` (``label``, ``unit``, ``values``: one per frame),
     ``series`` (named quantities, one value per frame, with ``lo``/``hi`` for
     the axis), ``learner`` (the scaled sensorimotor series, one per valid

@@ -1,6 +1,6 @@
 """The archive: demonstrations, the expert's ranking constraints, the best one.
 
-SPEC §1: the state of a run is the demonstrated behaviour vectors
+docs/design.md §1: the state of a run is the demonstrated behaviour vectors
 ``u_0 … u_t``, the ranking constraints between them, the index of the best
 demonstration, the sensorimotor clusters, and the policy parameters behind each
 demonstration. Everything has a fixed capacity (a count and a mask), so the
@@ -24,7 +24,7 @@ views (:attr:`Ranking.mask`, :meth:`Ranking.rows`, :meth:`Ranking.best_vector`,
 first; the updates (:func:`add`, :func:`demonstrate`) take one run (``vmap``
 them) and raise on a batched one. ``res.archive(r)`` is run r's archive. A demonstration after the first adds one
 constraint against the best so far — unless its vector equals the best's
-(SPEC §4 "Duplicates"): then it carries no information, no constraint is added
+(docs/design.md §4 "Duplicates"): then it carries no information, no constraint is added
 (a zero row would add a constant C to every later F) and ``n_duplicates``
 counts it.
 """
@@ -32,12 +32,14 @@ counts it.
 from __future__ import annotations
 
 import dataclasses
+
 import jax
 import jax.numpy as jnp
 
-from april_jax.ranking import ranksvm
-from april_jax.core.behaviour import Behaviour, Clusters, commit, init_clusters
 from april_jax._checks import check_positive_int, pytree_dataclass
+from april_jax.core.behaviour import Behaviour, commit
+from april_jax.core.clusters import Clusters, init_clusters
+from april_jax.ranking import ranksvm
 
 
 def _take(x: jax.Array, i: jax.Array) -> jax.Array:
@@ -53,7 +55,7 @@ def _pad_last(x: jax.Array, dim: int | None, have: int, where: str) -> jax.Array
     return jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, dim - have)])
 
 
-def _check_unbatched(ranking: "Ranking", where: str) -> None:
+def _check_unbatched(ranking: Ranking, where: str) -> None:
     shape = jnp.shape(ranking.count)
     if shape != ():
         raise ValueError(
@@ -114,7 +116,7 @@ class Ranking:
         """(..., N − 1, dim) constraint rows ``u[winner] − u[loser]`` (0 where masked).
 
         ``dim`` ≥ D pads with zeros: archived vectors are 0 on the private
-        dimensions of candidate trajectories (SPEC §2).
+        dimensions of candidate trajectories (docs/design.md §2).
         """
         def pick(i):
             return jnp.take_along_axis(self.u, i[..., None], axis=-2)
@@ -242,7 +244,7 @@ def utility_best(ranking: Ranking) -> jax.Array:
 
 @pytree_dataclass
 class Archive:
-    """The state of one APRIL run (SPEC §1).
+    """The state of one APRIL run (docs/design.md §1).
 
     Attributes:
       ranking: the demonstrated behaviour vectors (length K_max, the shared
@@ -267,7 +269,7 @@ def init_archive(capacity: int, num_params: int, cluster_capacity: int,
     """An empty archive for ``capacity`` demonstrations.
 
     ``terminal``: behaviour vectors get one more coordinate after the
-    clusters, the *terminal cluster* (SPEC §5 ablation): see :func:`with_terminal`.
+    clusters, the *terminal cluster* (docs/design.md §5 ablation): see :func:`with_terminal`.
     ``rows``: room for constraints (:func:`init_ranking`).
     """
     check_positive_int("num_params", num_params, "init_archive")
@@ -281,7 +283,7 @@ def init_archive(capacity: int, num_params: int, cluster_capacity: int,
 def with_terminal(u: jax.Array, n_valid: jax.Array, horizon: int, k_max: int) -> jax.Array:
     """Insert the terminal cluster at position ``k_max`` of behaviour vectors.
 
-    The terminal-cluster reading (SPEC §5 ablation) normalises over the
+    The terminal-cluster reading (docs/design.md §5 ablation) normalises over the
     horizon T instead of the valid steps: each cluster's fraction is scaled
     by ``n_valid / T`` and the steps after the trajectory ended (death, the
     goal) count in one reserved coordinate ``(T − n_valid) / T``, placed
@@ -297,7 +299,7 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
                 new_wins: jax.Array, C=100.0,
                 config: ranksvm.SolverConfig = ranksvm.SolverConfig(),
                 horizon: int | None = None, tie=False) -> Archive:
-    """Add a demonstration (SPEC §1 steps 2–3) to the archive.
+    """Add a demonstration (docs/design.md §1 steps 2–3) to the archive.
 
     Its private clusters become shared (``behaviour.commit``), its vector is
     re-expressed in the archive's layout and ranked against the best.

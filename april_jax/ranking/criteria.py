@@ -2,7 +2,7 @@
 
 For a candidate behaviour ``u`` and the best demonstration ``u_best``, with
 ``w+`` solving RankSVM (P) on the archive plus ``u ≻ u_best`` and ``w−`` on the
-archive plus ``u_best ≻ u`` (SPEC §3)::
+archive plus ``u_best ≻ u`` (docs/design.md §3)::
 
     AEUS(θ) = mean over the K trajectories u of θ of
               ⟨w+, u⟩ / F(w+)  +  ⟨w−, u_best⟩ / F(w−)          # Eq. (ct)
@@ -11,7 +11,7 @@ archive plus ``u_best ≻ u`` (SPEC §3)::
 constraint in the archive the two problems have one row each, ``d = u − u_best``
 and ``−d``; for ``‖d‖² ≥ 1/C`` their solutions are ``±d/‖d‖²`` with
 ``F = 1/(2‖d‖²)``, so ``AEUS = 2‖u − u_best‖²``: the first query is the
-behaviour most unlike ``u_0`` (SPEC §1).
+behaviour most unlike ``u_0`` (docs/design.md §1).
 
 Maximise both criteria (APRIL maximises). The eEUS, Random and Max-Coord
 baselines of the artificial study live in :mod:`april_jax.ranking.version_space`.
@@ -159,4 +159,3 @@ def utility(ranking: Ranking, candidates: jax.Array) -> jax.Array:
     return jnp.mean(candidates @ w, axis=-1)
 
 
-from april_jax.ranking.bayes import eubo, thompson  # noqa: E402  (the Bayesian family, issue 21)

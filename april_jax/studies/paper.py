@@ -15,16 +15,17 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import numpy as np
 
-from april_jax.studies import report
-from april_jax.driver import drive
 from april_jax.core.es import ESConfig
-from april_jax.methods.loop import APRILConfig, APRILMethod
 from april_jax.core.policy import MLPPolicy
+from april_jax.driver import drive
+from april_jax.methods.loop import APRILConfig, APRILMethod
+from april_jax.studies import report
 
 __all__ = ["LABELS", "METHODS", "make_method", "run_method", "fig2", "fig3", "swarm",
            "IRL_BUDGET", "IRL_ITERATIONS", "NOISE_LEVELS", "SWARM_METHODS", "success_threshold"]
@@ -401,7 +402,7 @@ def swarm(targets: Sequence[str] = ("aggregation", "dispersion"), *, runs: int =
         rand_metric, rand_curve = _random_search(env, params, runs, iterations, seed)
         info["random"][target] = rand_metric
         if any(m.startswith("irl") for m in methods):
-            from april_jax.methods.reference import reference_policy, load_reference
+            from april_jax.methods.reference import load_reference, reference_policy
 
             reference_policy(env, params)  # searched once, then read from the cache
             ref = load_reference(env, params)

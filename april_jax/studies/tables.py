@@ -39,11 +39,14 @@ from april_jax.studies import report
 
 __all__ = ["Block", "FIG1_COLUMNS", "Fig1", "RULE_PAIRS", "UpdateResult", "add_table_arguments",
            "blocks", "fig1_claims_table", "fig1_summary_table", "load", "load_fig1", "markdown",
-           "rule_pairs", "rules_table", "swarm_table", "task_of", "update"]
+           "rule_pairs", "rules_table", "success_of", "swarm_table", "task_of", "update"]
 
-SUCCESS = {"mountain_car": ("<", 1000.0), "cancer": ("<", 0.1)}
-"""Success by task, as the envs' ``success_threshold()`` (mountain car: reached the
-top, steps < 1000; cancer: M + W < 0.1)."""
+def success_of(task: str) -> tuple[str, float]:
+    """``(op, value)`` of a task's success, as its env says (``success_threshold()``):
+    the tables name the studies' tasks, the envs own what success is."""
+    import envs
+
+    return envs.make(task)[0].success_threshold()
 
 SWARM_TARGETS = ("aggregation", "dispersion")
 
@@ -129,7 +132,7 @@ def markdown(curves: Sequence[report.Curve], *, settings: Sequence[str] | None =
             out.append(swarm_table(group, ts))
         else:
             extra = "survival" if any("survival" in c.extras for c in group) else None
-            out.append(report.summary_table(group, SUCCESS[task], wanted=ts, extra=extra))
+            out.append(report.summary_table(group, success_of(task), wanted=ts, extra=extra))
     return "\n\n".join(out)
 
 
@@ -443,7 +446,7 @@ def rule_pairs(curves: Sequence[report.Curve], suffix: str = RULE_PAIRS["best"][
 def _at_top(setting: str, x: np.ndarray) -> str:
     if not setting.startswith("mountain_car"):
         return ""
-    return f" {np.mean(x < SUCCESS['mountain_car'][1]):.0%} |"
+    return f" {np.mean(x < success_of('mountain_car')[1]):.0%} |"
 
 
 def rules_table(curves: Sequence[report.Curve], queries: Sequence[int], rule: str = "best") -> str:

@@ -130,9 +130,9 @@ function drawSide(which) {
   const i = Math.min(Math.floor(t), v.frames - 1), colour = COLOURS[which], total = frames();
   const scene = side.querySelector(".scene").getContext("2d");
   clear(scene);
-  if (v.kind === "mountain_car") drawHill(scene, v, i, colour);
-  else if (v.kind === "swarm") drawSwarm(scene, v, i, colour);
-  else if (v.kind === "cancer") drawPatient(scene, v, i, colour);
+  if (v.kind === "hill") drawHill(scene, v, i, colour);
+  else if (v.kind === "plane") drawSwarm(scene, v, i, colour);
+  else if (v.kind === "patient") drawPatient(scene, v, i, colour);
   else drawPlots(scene, v, i, colour, v.series.slice(0, 2), total);
   const plots = side.querySelector(".plots").getContext("2d");
   clear(plots);
