@@ -22,7 +22,7 @@ i.e. no active update): λ = 4 + ⌊3 ln n⌋, μ = ⌊λ/2⌋,
 ``h_σ = 1`` iff ``‖p_σ‖/√(1 − (1−c_σ)^{2(g+1)}) < (1.4 + 2/(n+1)) E‖N(0, I)‖``
 and ``δ(h_σ) = (1 − h_σ) c_c (2 − c_c)``. C is eigendecomposed every
 generation (fine for n ≤ 397). pycma 4.x agrees on every constant but one: its
-``c_σ`` has ``n + μ_eff + 3`` in the denominator (tests/test_cmaes.py checks
+``c_σ`` has ``n + μ_eff + 3`` in the denominator (tests/methods/test_cmaes.py checks
 both). :func:`tell` takes the candidates' **ranks** (0 = best), because the
 emulated expert only orders them; :func:`ranks_from_fitness` turns values to
 be minimised into ranks.

@@ -481,7 +481,7 @@ class Session:
         address, which changes from process to process, so a new process
         compiles it again; without ``progress`` the plain, cacheable one runs,
         as before. The callback only reads the fitness values;
-        ``tests/test_web.py`` checks that both give the same log, bit for bit.
+        ``tests/person/test_web.py`` checks that both give the same log, bit for bit.
         """
         if progress is None:
             theta, chain, _ = _propose(self.method, self.state, self.params)

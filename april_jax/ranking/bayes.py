@@ -18,7 +18,7 @@ rather than probit: it is the answer model of the fallible teachers
 (:class:`april_jax.methods.experts.BoltzmannExpert`, B-Pref's ``SimTeacher``
 in :mod:`april_jax.methods.experts`), on the utility instead of the env's score, and it
 is log-concave, so Newton's method on the MAP needs no line search in practice
-(tests/test_eubo.py: converged in 20 steps up to σ_p / s = 60).
+(tests/ranking/test_eubo.py: converged in 20 steps up to σ_p / s = 60).
 Only the ratio ``σ_p / s`` changes which candidate a criterion prefers:
 scaling both by c scales ``w``, EUBO and every Thompson value by c.
 

@@ -119,7 +119,7 @@ class SamplerConfig:
     ``d`` steps to forget a linear functional, so fewer, longer chains (many
     correlated records each) are the weaker use of the budget. The measurements
     behind this choice are in ``docs/fig1.md`` ("Implementation");
-    ``tests/test_version_space.py`` checks the default against exact rejection
+    ``tests/ranking/test_version_space.py`` checks the default against exact rejection
     samples (within 2×).
 
     Attributes:

@@ -32,7 +32,7 @@ from april_jax.person.log import outcome_dict, same_outcome
 ENV = Reach()
 PARAMS = ENV.default_params()
 CONFIG = APRILConfig(es=ESConfig(budget=62))
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def _session(path, iterations=6, seed=3, **kw):

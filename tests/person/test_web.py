@@ -40,7 +40,7 @@ with warnings.catch_warnings():
     from starlette.testclient import TestClient  # noqa: E402
 from tiny_env import Reach  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 BUDGET, ITERATIONS, SEED = 22, 4, 0
 CONFIG = APRILConfig(es=ESConfig(budget=BUDGET))
 TOKEN = "test-token-0123456789"

@@ -309,8 +309,8 @@ assert two.value.shape == (3, 4) and two.state.archive.ranking.count.shape == (3
 print("ok", one.value[:, -1])
 """
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
-               JAX_PLATFORMS="cpu",  # tiny_env beside this file; april_jax is installed
-               PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.abspath(__file__)),
+               JAX_PLATFORMS="cpu",  # tiny_env in tests/, above this file; april_jax is installed
+               PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                                            os.environ.get("PYTHONPATH", "")]))
     out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
                          text=True, timeout=600)

@@ -15,7 +15,7 @@ import pytest
 
 def _script():
     spec = importlib.util.spec_from_file_location(
-        "fig1_artificial", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "paper",
+        "fig1_artificial", os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "paper",
                                         "fig1_artificial.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

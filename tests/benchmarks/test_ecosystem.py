@@ -14,7 +14,7 @@ import numpy as np
 from april_jax.studies import report
 
 _spec = importlib.util.spec_from_file_location(
-    "_bench_ecosystem", os.path.join(os.path.dirname(__file__), "..", "benchmarks", "studies", "ecosystem.py"))
+    "_bench_ecosystem", os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "studies", "ecosystem.py"))
 eco = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(eco)
 

@@ -47,7 +47,7 @@ def test_summary_table_numbers():
 
 def test_catches_up_reading():
     spec = importlib.util.spec_from_file_location(
-        "claims", os.path.join(os.path.dirname(__file__), "..", "tools", "claims.py"))
+        "claims", os.path.join(os.path.dirname(__file__), "..", "..", "tools", "claims.py"))
     claims = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(claims)
     fast = report.Curve("IRL", "s", np.tile([1.0, 1.0, 1.0, 1.0], (3, 1)))

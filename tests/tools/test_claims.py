@@ -19,7 +19,7 @@ import pytest
 
 from april_jax.studies import tables
 
-TOOLS = os.path.join(os.path.dirname(__file__), "..", "tools")
+TOOLS = os.path.join(os.path.dirname(__file__), "..", "..", "tools")
 
 
 def _module(name):

@@ -15,7 +15,7 @@ import pytest
 
 def _script(name):
     spec = importlib.util.spec_from_file_location(
-        name, os.path.join(os.path.dirname(__file__), "..", "benchmarks", "paper", f"{name}.py"))
+        name, os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "paper", f"{name}.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -10,7 +10,7 @@ import pytest
 from april_jax.studies import report
 
 _spec = importlib.util.spec_from_file_location(
-    "_tool_merge_results", os.path.join(os.path.dirname(__file__), "..", "tools", "merge_results.py"))
+    "_tool_merge_results", os.path.join(os.path.dirname(__file__), "..", "..", "tools", "merge_results.py"))
 merge_results = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(merge_results)
 
