@@ -58,7 +58,7 @@ from envs.base import Environment, ReturnExpert, StepResult, check_int, pytree_d
 
 __all__ = ["BACKENDS", "BraxEnv", "BraxOutcome", "BraxParams", "BraxState",
            "DEFAULT_BACKEND", "DEFAULT_EPISODE_LENGTH", "SCALES_PATH", "SOLVED", "SUMMARY",
-           "brax_names", "from_brax"]
+           "brax_names", "from_brax", "make_brax_env"]
 
 BACKENDS = ("generalized", "positional", "spring", "mjx")
 """brax's physics pipelines."""
@@ -102,7 +102,9 @@ def brax_names() -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=32)
-def _make_brax(name: str, backend: str, env_kwargs: tuple) -> Any:
+def make_brax_env(name: str, backend: str, env_kwargs: tuple) -> Any:
+    """``brax.envs.get_environment(name, backend=backend, **env_kwargs)``, built once per
+    arguments (cached), quietly (brax's construction warnings are silenced)."""
     benvs = _load_brax_envs()
     with warnings.catch_warnings(), jax.ensure_compile_time_eval():
         warnings.simplefilter("ignore")
@@ -170,7 +172,7 @@ class BraxEnv(ReturnExpert, Environment[BraxState, BraxParams, BraxOutcome]):
     @property
     def brax_env(self) -> Any:
         """The wrapped brax env object."""
-        return _make_brax(self.env_name, self.backend, self.env_kwargs)
+        return make_brax_env(self.env_name, self.backend, self.env_kwargs)
 
     def make_options(self, changed_only: bool = False) -> dict:
         """The ``envs.make`` options of this env."""
@@ -274,7 +276,7 @@ def from_brax(name: str, backend: str = DEFAULT_BACKEND,
     except TypeError as err:
         raise ValueError(f"{where}: env_kwargs must be hashable, got {env_kwargs!r}") from err
     try:
-        benv = _make_brax(name, backend, kwargs)
+        benv = make_brax_env(name, backend, kwargs)
     except TypeError as err:
         raise ValueError(f"{where}({name!r}): brax rejected the options {sorted(env_kwargs)}: "
                          f"{err}") from err

@@ -66,7 +66,7 @@ import numpy as np
 from envs.base import Environment, ReturnExpert, StepResult, check_int, pytree_dataclass
 
 __all__ = ["GymnaxEnv", "GymnaxOutcome", "GymnaxState", "INFINITE", "SCALES_PATH", "SOLVED",
-           "from_gymnax", "gymnax_names", "load_scales"]
+           "from_gymnax", "gymnax_module", "gymnax_names", "load_scales", "space_bounds"]
 
 SOLVED = {"CartPole-v1": 475.0, "Acrobot-v1": -100.0, "MountainCar-v0": -110.0,
           "MountainCarContinuous-v0": 90.0}
@@ -83,7 +83,12 @@ DEFAULT_HIDDEN = 9
 """Hidden units of the policy network (mountain car's, docs/design.md §5)."""
 
 
-def _gymnax():
+def gymnax_module():
+    """The ``gymnax`` package, imported on first use (an optional dependency).
+
+    Raises:
+      ImportError: gymnax is not installed (with the pip line that installs it).
+    """
     try:
         import gymnax
     except ImportError as err:  # pragma: no cover - the test and bench extras install it
@@ -94,7 +99,7 @@ def _gymnax():
 
 def gymnax_names() -> tuple[str, ...]:
     """The ids ``gymnax.make`` accepts (``gymnax.registered_envs``)."""
-    return tuple(_gymnax().registered_envs)
+    return tuple(gymnax_module().registered_envs)
 
 
 @functools.cache
@@ -106,7 +111,7 @@ def load_scales(path: str = SCALES_PATH) -> dict:
 
 @functools.lru_cache(maxsize=64)
 def _make_gymnax(env_id: str, env_kwargs: tuple) -> Any:
-    return _gymnax().make(env_id, **dict(env_kwargs))[0]
+    return gymnax_module().make(env_id, **dict(env_kwargs))[0]
 
 
 @pytree_dataclass
@@ -293,7 +298,12 @@ class GymnaxEnv(ReturnExpert, Environment[GymnaxState, Any, GymnaxOutcome]):
                              final_obs=final.obs)
 
 
-def _bounds(space, where: str) -> tuple[np.ndarray, np.ndarray]:
+def space_bounds(space, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """A gymnax Box space's ``(low, high)`` bounds, flattened to float64 vectors.
+
+    Raises:
+      ValueError: a lower bound above its upper bound (``where`` names the caller).
+    """
     shape = tuple(space.shape)
     low = np.broadcast_to(np.asarray(space.low, np.float64), shape).reshape(-1)
     high = np.broadcast_to(np.asarray(space.high, np.float64), shape).reshape(-1)
@@ -360,7 +370,7 @@ def from_gymnax(name_or_env: Any, *, max_steps: int | None = None,
     if _space_name(obs_space) != "Box":
         raise ValueError(f"{where}({env_id!r}): observation space {_space_name(obs_space)} "
                          f"is not supported; {supported}")
-    low, high = _bounds(obs_space, f"{where}({env_id!r}) observation")
+    low, high = space_bounds(obs_space, f"{where}({env_id!r}) observation")
     infinite = ~np.isfinite(low) | ~np.isfinite(high) | (np.abs(low) >= INFINITE) | (
         np.abs(high) >= INFINITE)
     centre = np.where(infinite, 0.0, 0.5 * (low + high))
@@ -397,7 +407,7 @@ def from_gymnax(name_or_env: Any, *, max_steps: int | None = None,
         discrete, a_low, a_high, a_shape = n, (), (), ()
         outputs, motor = (1 if n <= 3 else n), 1
     elif kind == "Box":
-        lo, hi = _bounds(act_space, f"{where}({env_id!r}) action")
+        lo, hi = space_bounds(act_space, f"{where}({env_id!r}) action")
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError(f"{where}({env_id!r}): a Box action space with infinite bounds "
                              f"is not supported; {supported}")

@@ -44,11 +44,11 @@ def _round_up(x: float) -> float:
 def infinite_coordinates(env_id: str) -> list[int]:
     """Observation coordinates of ``env_id`` whose bounds are infinite ([] if none,
     or if the observation space is not a Box)."""
-    genv, params = ga._gymnax().make(env_id)
+    genv, params = ga.gymnax_module().make(env_id)
     space = genv.observation_space(params)
     if type(space).__name__ != "Box":
         return []
-    low, high = ga._bounds(space, env_id)
+    low, high = ga.space_bounds(space, env_id)
     bad = ~np.isfinite(low) | ~np.isfinite(high) | (np.abs(low) >= ga.INFINITE) | (
         np.abs(high) >= ga.INFINITE)
     return np.flatnonzero(bad).tolist()
@@ -58,7 +58,7 @@ def scales(env_id: str, policies: int, seed: int, quantile: float) -> dict:
     from april_jax.core.policy import MLPPolicy
 
     coords = infinite_coordinates(env_id)
-    genv, gparams = ga._gymnax().make(env_id)
+    genv, gparams = ga.gymnax_module().make(env_id)
     dim = int(np.prod(genv.observation_space(gparams).shape))
     provisional = [1.0 if i in coords else None for i in range(dim)]
     env, params = envs.from_gymnax(env_id, obs_scale=provisional)
@@ -88,7 +88,7 @@ def brax_scales(name: str, backend: str, episode_length: int, policies: int, see
     from april_jax.core.policy import MLPPolicy
     from envs import brax_adapter as ba
 
-    benv = ba._make_brax(name, backend, ())
+    benv = ba.make_brax_env(name, backend, ())
     dim = int(benv.observation_size)
     env, params = envs.from_brax(name, backend=backend, episode_length=episode_length,
                                  obs_scale=[1.0] * dim)

@@ -233,7 +233,7 @@ def test_brax_dynamics_equal_brax_step_and_errors():
     env, params = envs.from_brax("inverted_pendulum", episode_length=length)
     assert (env.backend, env.obs_dim, env.action_dim, env.sensorimotor_dim) == ("spring", 4, 1, 5)
     assert env.solved == 0.95 * length and env.horizon(params) == length
-    benv = ba._make_brax("inverted_pendulum", "spring", ())
+    benv = ba.make_brax_env("inverted_pendulum", "spring", ())
     b_step = jax.jit(benv.step)
     a_step = jax.jit(env.step)
     key = jax.random.key(0)
