@@ -60,7 +60,7 @@ from april_jax.core.rollout import check_env
 __all__ = ["NO", "YES", "EQUAL", "SKIP", "answer_code", "answer_name", "check_answers",
            "check_expert", "EmulatedExpert", "NoisyExpert", "BoltzmannExpert",
            "SimTeacher", "Equal", "Skip", "Myopic", "Mistake", "Rational", "parse",
-           "parse_fields", "env_for", "SPEC_KEYS"]
+           "parse_fields", "env_for", "TEACHER_KEYS"]
 
 # --------------------------------------------------------------------------
 # Answers
@@ -441,7 +441,7 @@ def Rational(env: Any, beta: float, params: Any = None) -> BoltzmannExpert:
     return BoltzmannExpert(env, beta, params)
 
 
-SPEC_KEYS = {"eps": "eps", "flip": "eps", "mistake": "eps",
+TEACHER_KEYS = {"eps": "eps", "flip": "eps", "mistake": "eps",
              "beta": "beta", "boltzmann": "beta", "rational": "beta",
              "equal": "equal", "skip": "skip", "gamma": "gamma", "myopic": "gamma"}
 """The keys of an ``--expert`` specification and the :class:`SimTeacher` field each sets."""
@@ -489,15 +489,15 @@ def parse_fields(spec: str) -> dict | None:
         return None
     if not text:
         raise ValueError("--expert: empty; give emulated or KEY=VALUE[,KEY=VALUE...] with KEY "
-                         f"one of {', '.join(SPEC_KEYS)}")
+                         f"one of {', '.join(TEACHER_KEYS)}")
     fields: dict = {}
     typed: dict = {}
     for part in text.split(","):
         key, eq, value = part.strip().partition("=")
-        if key not in SPEC_KEYS or not eq:
+        if key not in TEACHER_KEYS or not eq:
             raise ValueError(f"--expert: {part.strip()!r} is not KEY=VALUE with KEY one of "
-                             f"{', '.join(SPEC_KEYS)} (or the whole text 'emulated')")
-        field = SPEC_KEYS[key]
+                             f"{', '.join(TEACHER_KEYS)} (or the whole text 'emulated')")
+        field = TEACHER_KEYS[key]
         if field in fields:
             raise ValueError(f"--expert: {field} is given twice")
         try:

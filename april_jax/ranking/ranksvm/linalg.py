@@ -9,11 +9,13 @@ left to run: the process stalls at 0 % CPU (seen on 2 cores, 2 devices: two
 ``tf_XLAEigen`` threads in ``jax::ParallelBatchMap`` under ``lapack_sgeqrf_ffi``).
 :func:`unbatched` makes a function's batched form a ``lax.map`` over the
 batch, so each kernel call holds one matrix and runs on its caller's thread.
+The RankSVM's finish and D-space fallback solve through :func:`qr_r` and
+:func:`solve_triangular` (docs/scaling.md).
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp

@@ -8,11 +8,10 @@ too when t ≫ D); the D-space fallback (``SolverConfig.fallback_steps``) then
 certifies them.
 """
 
-import numpy as np
-import pytest
-
 import jax
 import jax.numpy as jnp
+import numpy as np
+import pytest
 
 from april_jax.ranking import ranksvm
 
@@ -247,16 +246,16 @@ def test_pairs_converge_on_large_norm_rows(warm):
 
 
 def test_finish_rounds_is_validated():
-    with pytest.raises(ValueError, match="finish_rounds must be an int >= 0"):
+    with pytest.raises(ValueError, match="finish_rounds must be an integer >= 0"):
         ranksvm.SolverConfig(finish_rounds=-1)
     with pytest.raises(ValueError, match="finish_rounds"):
         ranksvm.SolverConfig(finish_rounds=1.5)
 
 
 def test_fallback_steps_is_validated():
-    with pytest.raises(ValueError, match="fallback_steps must be an int >= 0"):
+    with pytest.raises(ValueError, match="fallback_steps must be an integer >= 0"):
         ranksvm.SolverConfig(fallback_steps=-1)
     for bad in (2.0, True, "40"):
-        with pytest.raises(ValueError, match="SolverConfig.fallback_steps"):
+        with pytest.raises(ValueError, match="SolverConfig: fallback_steps"):
             ranksvm.SolverConfig(fallback_steps=bad)
     assert ranksvm.SolverConfig(fallback_steps=0).fallback_steps == 0

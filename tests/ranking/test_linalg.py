@@ -1,4 +1,4 @@
-"""april_jax.ranking._linalg: vmap runs one LAPACK problem per call, the same values,
+"""april_jax.ranking.ranksvm.linalg: vmap runs one LAPACK problem per call, the same values,
 and no stall with two host devices (the deadlock it avoids is in its docstring)."""
 
 import os
@@ -10,21 +10,21 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax.ranking import _linalg
+from april_jax.ranking.ranksvm import linalg
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def test_vmap_equals_a_loop_of_single_problems():
     xs = np.asarray(jax.random.normal(jax.random.key(0), (5, 9, 4)))
-    got = np.asarray(jax.jit(jax.vmap(_linalg.qr_r))(xs))
+    got = np.asarray(jax.jit(jax.vmap(linalg.qr_r))(xs))
     for x, r in zip(xs, got):
         ref = np.linalg.qr(x, mode="r")  # numpy's LAPACK, signs aside
         np.testing.assert_allclose(np.abs(r), np.abs(ref), rtol=1e-4, atol=1e-5)
         np.testing.assert_allclose(r.T @ r, x.T @ x, rtol=1e-4, atol=1e-4)  # RᵀR = XᵀX
     # Bit for bit what the plain call gives, batched or one at a time.
     np.testing.assert_array_equal(got, np.asarray(jax.vmap(lambda a: jnp.linalg.qr(a, mode="r"))(xs)))
-    np.testing.assert_array_equal(got[2], np.asarray(_linalg.qr_r(xs[2])))
+    np.testing.assert_array_equal(got[2], np.asarray(linalg.qr_r(xs[2])))
 
 
 def test_triangular_solves_batched_either_argument_and_nested():
@@ -33,7 +33,7 @@ def test_triangular_solves_batched_either_argument_and_nested():
     b = rng.normal(size=(3, 4, 6)).astype(np.float32)
     low = low.astype(np.float32)
     # Nested vmaps, both arguments batched.
-    both = np.asarray(jax.vmap(jax.vmap(lambda a, v: _linalg.solve_triangular(a, v, lower=True)))(low, b))
+    both = np.asarray(jax.vmap(jax.vmap(lambda a, v: linalg.solve_triangular(a, v, lower=True)))(low, b))
     for i in range(3):
         for j in range(4):
             x = both[i, j]
@@ -45,25 +45,25 @@ def test_triangular_solves_batched_either_argument_and_nested():
             np.testing.assert_allclose(x, ref, rtol=1e-4, atol=1e-5)
     # Only the right-hand side batched (the matrix closed over), upper triangular.
     up = low[0, 0].T
-    one = np.asarray(jax.vmap(lambda v: _linalg.solve_triangular(up, v, lower=False))(b[0]))
+    one = np.asarray(jax.vmap(lambda v: linalg.solve_triangular(up, v, lower=False))(b[0]))
     for j in range(4):
         np.testing.assert_allclose(up @ one[j], b[0, j], rtol=1e-4, atol=1e-4)
 
 
 def test_no_stall_on_two_host_devices():
     # Batched QR and triangular solves inside a while loop in shard_map over two
-    # host devices: with jnp.linalg.qr in place of _linalg.qr_r this program
+    # host devices: with jnp.linalg.qr in place of linalg.qr_r this program
     # stalled here within its first calls (both XLA pool threads waiting in
     # jax::ParallelBatchMap). The timeout is the failure.
     code = textwrap.dedent("""
         import jax, jax.numpy as jnp
         from jax.sharding import Mesh, PartitionSpec as P
-        from april_jax.ranking import _linalg
+        from april_jax.ranking.ranksvm import linalg
         assert jax.device_count() == 2, jax.devices()
         def one(x):
             def body(i, a):
-                r = _linalg.qr_r(a)                                    # (40, 40)
-                y = _linalg.solve_triangular(r + 5 * jnp.eye(40), a.T, lower=False)
+                r = linalg.qr_r(a)                                    # (40, 40)
+                y = linalg.solve_triangular(r + 5 * jnp.eye(40), a.T, lower=False)
                 return a + 1e-3 * jnp.tanh(y.T)
             return jax.lax.fori_loop(0, 200, body, x)
         mesh = Mesh(jax.devices(), ("r",))

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from april_jax.ranking import ranksvm
+from april_jax.ranking.ranksvm import single
 
 
 def _cvxpy():
@@ -28,7 +29,7 @@ REL_ERR = 1e-4  # the accuracy the solver promises at its default tolerance
 
 
 def behaviours(rng, n, dim, lo=5, hi=20):
-    """``n`` behaviour-like vectors: sparse, on the simplex (SPEC §2)."""
+    """``n`` behaviour-like vectors: sparse, on the simplex (docs/design.md §2)."""
     u = np.zeros((n, dim))
     for k in range(n):
         m = int(rng.integers(min(lo, dim), min(hi, dim) + 1))
@@ -285,7 +286,7 @@ def test_one_constraint_closed_form():
 
 
 def test_pair_on_empty_archive_is_the_spec_identity():
-    # SPEC §1: with no constraints, AEUS = ⟨w+,u⟩/F(w+) + ⟨w−,u_b⟩/F(w−) = 2‖u − u_b‖²
+    # docs/design.md §1: with no constraints, AEUS = ⟨w+,u⟩/F(w+) + ⟨w−,u_b⟩/F(w−) = 2‖u − u_b‖²
     # whenever ‖u − u_b‖² ≥ 1/C.
     rng = np.random.default_rng(5)
     u = behaviours(rng, 6, 30)
@@ -469,11 +470,11 @@ def test_no_retrace_when_only_values_change():
         d, m = pad(behaviour_rows(rng, t, 20), 16, 20, rng=rng)
         run(d, m, jnp.float32(10.0 * t), jnp.float32(1e-4))
     # The module's own jitted entry point is not re-traced by eager calls either.
-    before = ranksvm._solve._cache_size()
+    before = single.solve_unchecked._cache_size()
     for t in (4, 11):
         d, m = pad(behaviour_rows(rng, t, 20), 16, 20, rng=rng)
         ranksvm.solve(d, m, 50.0 + t, tol=2e-5)
-    assert ranksvm._solve._cache_size() - before <= 1
+    assert single.solve_unchecked._cache_size() - before <= 1
 
 
 # --------------------------------------------------------------------------- #
@@ -540,6 +541,16 @@ def test_invalid_arguments_raise_value_error(call, match):
 def test_invalid_config_raises_value_error(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ranksvm.SolverConfig(**kwargs)
+
+
+def test_non_numbers_raise_type_error():
+    diffs, mask = jnp.ones((4, 6), jnp.float32), jnp.ones(4, bool)
+    with pytest.raises(TypeError, match="solve: C must be a real number"):
+        ranksvm.solve(diffs, mask, "100")
+    with pytest.raises(TypeError, match="solve_pairs: tol must be a real number"):
+        ranksvm.solve_pairs(diffs, mask, None, diffs, tol=True)
+    with pytest.raises(TypeError, match="SolverConfig: path_tolerance must be a real number"):
+        ranksvm.SolverConfig(path_tolerance=True)
 
 
 # --------------------------------------------------------------------------- #
