@@ -443,8 +443,8 @@ def init_distributed(coordinator: str, num_processes: int, process_id: int) -> N
     On CPUs the collectives go through gloo.
     """
     check_positive_int("num_processes", num_processes, "init_distributed")
-    if isinstance(process_id, bool) or not isinstance(process_id, int) or not (
-            0 <= process_id < num_processes):
+    check_int("process_id", process_id, 0, "init_distributed")
+    if not process_id < num_processes:
         raise ValueError(f"init_distributed: process_id must be in [0, {num_processes}), "
                          f"got {process_id!r}")
     jax.config.update("jax_cpu_collectives_implementation", "gloo")

@@ -27,14 +27,12 @@ trajectories that never do all sum to −horizon).
 from __future__ import annotations
 
 import dataclasses
-import math
-import numbers
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from envs.base import StepResult, offers
+from envs.base import StepResult, check_real, offers
 
 
 class DiscountedOutcome(NamedTuple):
@@ -63,9 +61,7 @@ class Discounted:
 
     def __post_init__(self):
         g = self.gamma
-        if isinstance(g, bool) or not isinstance(g, numbers.Real) or math.isnan(g) or not (
-                0.0 < g <= 1.0):
-            raise ValueError(f"Discounted: gamma must be a number in (0, 1], got {g!r}")
+        check_real("gamma", g, "Discounted", low=0.0, high=1.0, low_open=True)
         if not has_step_score(self.env):
             raise ValueError(
                 f"Discounted: env {getattr(self.env, 'name', self.env)!r} has no per-step score "

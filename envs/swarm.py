@@ -75,6 +75,7 @@ from envs.base import (
     Series,
     StepResult,
     check_concrete,
+    check_int,
     check_positive_int,
     pytree_dataclass,
     static_field,
@@ -281,8 +282,7 @@ class Swarm(Environment[SwarmState, SwarmParams, SwarmOutcome]):
         check_physics_stack()
         for name, low in (("num_robots", 2), ("neighbours", 1)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"{where}: {name} must be an integer >= {low}, got {value!r}")
+            check_int(name, value, low, where)
         if self.target not in TARGETS:
             raise ValueError(f"{where}: target must be one of {TARGETS}, got {self.target!r}")
         for name in ("radius", "damping", "gear", "timestep", "start_spread", "contact_erp"):

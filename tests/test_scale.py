@@ -68,9 +68,9 @@ def test_the_compile_detector_detects_a_compile():
 
 @pytest.mark.parametrize("make, match", [
     (lambda: envs.CancerParams(noise_std=-0.1), "noise_std must be finite and >= 0"),
-    (lambda: APRILConfig(C=0.0), "C must be a finite number > 0"),
-    (lambda: APRILConfig(C=-1.0), "C must be a finite number > 0"),
-    (lambda: APRILConfig(eps=0.0), "eps must be a finite number > 0"),
+    (lambda: APRILConfig(C=0.0), r"C must be a real number in \(0.0, inf\)"),
+    (lambda: APRILConfig(C=-1.0), r"C must be a real number in \(0.0, inf\)"),
+    (lambda: APRILConfig(eps=0.0), r"eps must be a real number in \(0.0, inf\)"),
     (lambda: APRILConfig(cluster_capacity=0), "cluster_capacity must be an integer >= 1"),
     (lambda: ESConfig(sigma0=-0.5), "sigma0"),
     (lambda: april_jax.run(ENV, CONFIG, key=0, runs=0, iterations=3), "runs must be"),

@@ -67,14 +67,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import numbers
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from april_jax._checks import pytree_dataclass
+from april_jax._checks import check_bool, check_choice, check_int, check_real, pytree_dataclass
 from april_jax.core import es
 from april_jax.core.behaviour import behaviour_batch_unchecked as _behaviour_batch_jit
 from april_jax.core.behaviour import commit_unchecked as _commit_impl
@@ -103,10 +102,6 @@ SELECT: tuple[str, ...] = ("last", "closest")
 
 DEFAULT_ES: es.ESConfig = es.ESConfig(popsize=10, budget=200, sigma0=None, restarts=1)
 """APRIL's self-training settings (docs/design.md §4), reused by the policy search."""
-
-
-def _bad_int(value: Any, minimum: int) -> bool:
-    return isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) or value < minimum
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,23 +144,14 @@ class IRLConfig:
         where = "IRLConfig"
         if not isinstance(self.es, es.ESConfig):
             raise ValueError(f"{where}: es must be an es.ESConfig, got {type(self.es).__name__}")
-        if (isinstance(self.discount, bool) or not isinstance(self.discount, numbers.Real)
-                or not 0.0 < self.discount <= 1.0):
-            raise ValueError(f"{where}: discount must be a number in (0, 1], got {self.discount!r}")
+        check_real("discount", self.discount, where, low=0.0, high=1.0, low_open=True)
         for name in ("terminal_feature", "common_random_numbers"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{where}: {name} must be a bool, got {getattr(self, name)!r}")
-        if self.select not in SELECT:
-            raise ValueError(f"{where}: select must be one of {SELECT}, got {self.select!r}")
+            check_bool(name, getattr(self, name), where)
+        check_choice("select", self.select, SELECT, where)
         for name in ("num_trajectories", "expert_trajectories", "private_capacity", "eval_rollouts"):
-            value = getattr(self, name)
-            if value is not None and _bad_int(value, 1):
-                raise ValueError(f"{where}: {name} must be None or an integer >= 1, got {value!r}")
-        if _bad_int(self.capacity, 1):
-            raise ValueError(f"{where}: capacity must be an integer >= 1, got {self.capacity!r}")
-        if (isinstance(self.eps, bool) or not isinstance(self.eps, numbers.Real)
-                or not 0.0 < self.eps < math.inf):
-            raise ValueError(f"{where}: eps must be a finite number > 0, got {self.eps!r}")
+            check_int(name, getattr(self, name), 1, where, allow_none=True)
+        check_int("capacity", self.capacity, 1, where)
+        check_real("eps", self.eps, where, low=0.0, high=math.inf, low_open=True, high_open=True)
 
     def trajectories(self, env: Any) -> int:
         """K for ``env``."""
@@ -333,8 +319,7 @@ class IRLMethod:
         Run r uses ``fold_in(key, r)``: its result does not depend on R.
         """
         _check_key(key, "IRLMethod.init")
-        if _bad_int(runs, 1):
-            raise ValueError(f"IRLMethod.init: runs must be an integer >= 1, got {runs!r}")
+        check_int("runs", runs, 1, "IRLMethod.init")
         self.env.check_params(params)
         reference = self._reference(params)
         run_keys = jax.vmap(lambda r: jax.random.fold_in(key, r))(jnp.arange(runs, dtype=jnp.uint32))
@@ -476,10 +461,8 @@ def run_irl(env: Any, params: Any, key: jax.Array, runs: int, iterations: int, *
       :class:`~april_jax.core.evaluate.Performance` with fields (R, iterations):
       point i is the recorded policy's true performance after i + 1 iterations.
     """
-    if _bad_int(iterations, 1):
-        raise ValueError(f"run_irl: iterations must be an integer >= 1, got {iterations!r}")
-    if _bad_int(runs, 1):
-        raise ValueError(f"run_irl: runs must be an integer >= 1, got {runs!r}")
+    check_int("iterations", iterations, 1, "run_irl")
+    check_int("runs", runs, 1, "run_irl")
     policy = MLPPolicy.for_env(env) if policy is None else policy
     ref = None if reference_theta is None else tuple(np.asarray(reference_theta, np.float32).tolist())
     method = IRLMethod(env=env, policy=policy, config=config, reference_theta=ref,

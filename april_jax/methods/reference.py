@@ -118,8 +118,7 @@ class ReferenceSearch:
             if name == "rounds" and self.rounds is None:
                 continue
             check_int(name, getattr(self, name), 1, "ReferenceSearch")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral) or self.seed < 0:
-            raise ValueError(f"ReferenceSearch: seed must be an integer >= 0, got {self.seed!r}")
+        check_int("seed", self.seed, 0, "ReferenceSearch")
         if self.eval_rollouts is not None:
             check_int("eval_rollouts", self.eval_rollouts, 1, "ReferenceSearch")
         for name in ("sigma0", "init_std"):

@@ -313,11 +313,11 @@ def test_shipped_cancer_reference_beats_random(noise):
     ({"expert_trajectories": 2.5}, "expert_trajectories"),
     ({"eps": -1.0}, "eps"),
     ({"capacity": 0}, "capacity"),
-    ({"terminal_feature": 1}, "terminal_feature"),
+    ({"terminal_feature": 1}, "terminal_feature"),  # a TypeError: not a bool
     ({"es": {"budget": 200}}, "es"),
 ])
 def test_config_rejects_bad_values(kwargs, name):
-    with pytest.raises(ValueError, match=name):
+    with pytest.raises((TypeError, ValueError), match=name):
         irl.IRLConfig(**kwargs)
 
 
