@@ -476,7 +476,7 @@ def test_physical_views_are_in_physical_units():
                                    velocity=np.array([0.0, 0.01, 0.02], np.float32),
                                    time=np.arange(3), max_position=np.zeros(3, np.float32))
     v = mc.physical_view(states, np.array([[1.0], [-1.0]], np.float32), params)
-    assert v.kind == "mountain_car" and [s.name for s in v.series] == [
+    assert v.kind == "hill" and [s.name for s in v.series] == [
         "position", "velocity", "acceleration"]
     np.testing.assert_array_equal(v.series[0].values, states.position)
     np.testing.assert_array_equal(v.series[2].values, [1.0, -1.0, np.nan])
@@ -487,6 +487,6 @@ def test_physical_views_are_in_physical_units():
                               alive=np.array([True, True, False]), month=np.arange(3),
                               months_lived=np.array([0, 1, 1]))
     v = cancer.physical_view(states, np.array([[0.9], [0.2]], np.float32), params)
-    assert v.kind == "cancer" and v.scene == {"death": 2} and v.time.name == "month"
+    assert v.kind == "patient" and v.scene == {"death": 2} and v.time.name == "month"
     np.testing.assert_array_equal(v.series[1].values, states.toxicity)
     np.testing.assert_allclose(v.series[2].values, [0.9, 0.2, np.nan])

@@ -298,7 +298,7 @@ def test_success_threshold_is_success_on_the_metric_and_the_view_reads_positions
         state, physics=state.physics.replace(q=jnp.asarray(square.ravel())))]
     states = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *frames)
     v = env.physical_view(states, np.zeros((1, 4, 2), np.float32), params)
-    assert v.kind == "swarm" and v.time.unit == "s"
+    assert v.kind == "plane" and v.time.unit == "s"
     np.testing.assert_allclose(v.scene["robots"][0], env.start_positions(jax.random.key(0)))
     np.testing.assert_allclose(v.scene["robots"][1], square)
     assert v.series[0].values[1] == pytest.approx(math.sqrt(0.5), rel=1e-6)
