@@ -159,3 +159,7 @@ def utility(ranking: Ranking, candidates: jax.Array) -> jax.Array:
     return jnp.mean(candidates @ w, axis=-1)
 
 
+
+
+# The Bayesian family (issue 21) is reachable here too, beside AEUS and the utility.
+from april_jax.ranking.bayes import eubo, thompson  # noqa: E402, F401  (re-exported)
