@@ -4,6 +4,10 @@
     python tools/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 40]
     python tools/claims.py --update README.md docs/*.md [--block fig2] [--check]
 
+``--update`` exits 1 when a block's results are missing (a failure, not a
+skip) or when the README's tables do not all come from one commit (their
+``stamp.json``); with ``--check`` also when a table is stale.
+
 Reads the tidy results of ``fig2_cancer.py`` and ``fig3_mountain_car.py`` and
 prints, for each claim, the numbers that decide it:
 
@@ -153,22 +157,40 @@ def _tables(args) -> int:
             print(f"claims: {err}", file=sys.stderr)
             return 2
         return 0
-    found, stale = set(), []
+    found, stale, missing, commits = set(), [], [], {}
     for page in args.update:
-        r = tables.update(page, args.block, check=args.check, root=args.root)
-        found.update(r.changed + r.unchanged + [n for n, _ in r.skipped])
+        r = tables.update(page, args.block, check=args.check, root=args.root, pages=args.update)
+        found.update(r.changed + r.unchanged + [n for n, _ in r.skipped + r.missing + r.archived])
         for n in r.changed:
             print(f"{page}: {n} {'is stale' if args.check else 'regenerated'}")
         for n in r.unchanged:
             print(f"{page}: {n} up to date")
         for n, why in r.skipped:
             print(f"{page}: {n} skipped ({why})")
+        for n, sha in r.archived:
+            print(f"{page}: {n} archived (as printed at commit {sha[:10]}; results not in the repository)")
+        for n, where in r.missing:
+            print(f"{page}: {n} FAILS: its results {where} are missing")
         stale += r.changed
-    missing = sorted(set(args.block or ()) - found)
-    if missing:
-        print(f"claims: no block named {', '.join(missing)} in {', '.join(args.update)}")
+        missing += r.missing
+        if os.path.basename(page) == "README.md":
+            commits.update({n: c for n, c in r.commits.items()})
+    bad = 0
+    names = sorted(set(args.block or ()) - found)
+    if names:
+        print(f"claims: no block named {', '.join(names)} in {', '.join(args.update)}")
         return 2
-    return 1 if args.check and stale else 0
+    if len(set(commits.values())) > 1 or None in commits.values():
+        print("claims: the README's tables do not all come from one commit: "
+              + ", ".join(f"{n} {(c or 'no stamp')[:10]}" for n, c in sorted(commits.items())))
+        bad = 1
+    elif commits:
+        print(f"claims: every README table is from commit {next(iter(commits.values()))[:10]}")
+    if missing:
+        print(f"claims: {len(missing)} block(s) have no results: "
+              + ", ".join(n for n, _ in missing))
+        bad = 1
+    return 1 if (args.check and stale) or bad else 0
 
 
 def main(argv=None):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 
@@ -72,18 +73,31 @@ def add_parsers(sub) -> None:
     run_p.add_argument("--out", required=True)
     run_p.add_argument("--resume", action="store_true")
     run_p.add_argument("--no-progress", action="store_true")
+    run_p.add_argument("--devices", type=positive_int("--devices"), default=None,
+                       help="host (CPU) devices to split the runs over (default: a count given in "
+                            "XLA_FLAGS, else one per CPU core)")
     studies_mod.add_distributed_arguments(run_p)
 
-    rep_p = sub.add_parser("reproduce", help="the paper's Fig. 2 and Fig. 3 studies")
-    rep_p.add_argument("--quick", action="store_true", help="11 runs, noise 0 and 0.1")
-    rep_p.add_argument("--runs", type=positive_int("--runs"), default=None)
+    rep_p = sub.add_parser("reproduce", help="the paper's studies: Fig. 2 and Fig. 3, or --all")
+    size = rep_p.add_mutually_exclusive_group()
+    size.add_argument("--quick", action="store_true",
+                      help="11 runs of Fig. 2 (noise 0 and 0.1) and Fig. 3, into results/quick")
+    size.add_argument("--all", action="store_true",
+                      help="every study behind a README table: Fig. 2 (noise 0, 0.05, 0.1, 0.2), "
+                           "Fig. 3, the fallible expert, the swarm's two targets, Fig. 1")
+    rep_p.add_argument("--runs", type=positive_int("--runs"), default=None,
+                       help="runs of every study (default 101; the swarm 21; --quick 11)")
     rep_p.add_argument("--iterations", type=positive_int("--iterations"), default=40)
     rep_p.add_argument("--seed", type=int, default=0)
     rep_p.add_argument("--preference", default="final_sum", choices=list(envs.CANCER_PREFERENCES),
                        help="Fig. 2's emulated expert (default final_sum, the paper's)")
-    rep_p.add_argument("--out", default="results")
+    rep_p.add_argument("--out", default=None,
+                       help="results folder (default results; --quick: results/quick)")
     rep_p.add_argument("--resume", action="store_true")
     rep_p.add_argument("--no-progress", action="store_true")
+    rep_p.add_argument("--devices", type=positive_int("--devices"), default=None,
+                       help="host (CPU) devices to split the runs over (default: a count given in "
+                            "XLA_FLAGS, else one per CPU core)")
     studies_mod.add_distributed_arguments(rep_p)
     demo_p.set_defaults(handler=_demo)
     run_p.set_defaults(handler=_distributed(run_p, _run))
@@ -91,10 +105,21 @@ def add_parsers(sub) -> None:
 
 
 def _distributed(parser: argparse.ArgumentParser, command):
-    """``command`` after joining a multi-process study if the arguments ask for one."""
+    """``command`` on every CPU core (host devices, :func:`april_jax.use_host_devices`:
+    ``--devices N``, else a count already in ``XLA_FLAGS``, else one per core),
+    after joining a multi-process study if the arguments ask for one."""
     def handler(args) -> int:
+        from april_jax import driver
         from april_jax.studies import paper as studies
 
+        if args.devices is not None:  # an explicit --devices wins over XLA_FLAGS
+            flags = re.sub(r"--xla_force_host_platform_device_count=\S+", "",
+                           os.environ.get("XLA_FLAGS", "")).strip()
+            os.environ["XLA_FLAGS"] = flags
+        try:
+            driver.use_host_devices(args.devices)
+        except RuntimeError:  # called in a process whose JAX already runs: keep its devices
+            pass
         studies.start_distributed(parser, args)
         return command(args)
     return handler
@@ -254,19 +279,58 @@ def _run(args) -> int:
 def _reproduce(args) -> int:
     from april_jax import driver
     from april_jax.studies import paper as studies
+    from april_jax.studies import stamp
 
     driver.use_compile_cache()
+    out = args.out or (os.path.join("results", "quick") if args.quick else "results")
     runs = args.runs or (11 if args.quick else 101)
     noise = (0.0, 0.1) if args.quick else studies.NOISE_LEVELS
+    progress = False if args.no_progress else None
+    common = {"runs": runs, "iterations": args.iterations, "seed": args.seed}
+    t_all = time.perf_counter()
+    parts = ["Fig. 2 (cancer, noise " + ", ".join(f"{s:g}" for s in noise) + ")", "Fig. 3 (mountain car)"]
+    if args.all:
+        parts += ["the fallible expert", f"the swarm ({args.runs or 21} runs)",
+                  "Fig. 1 (100 comparisons)"]
+    import jax
+
+    print(f"april reproduce: {', '.join(parts)}; {runs} runs x {args.iterations} queries on "
+          f"{jax.device_count()} {jax.devices()[0].platform} device(s), into {out}/", flush=True)
+    done = []
+
+    def finish(name, settings, t0):
+        if studies.is_writer():
+            stamp.write(os.path.join(out, name), name, settings, time.perf_counter() - t0)
+        done.append(f"{name} {time.perf_counter() - t0:.0f} s")
+        print(f"april reproduce: {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
+
     t0 = time.perf_counter()
-    print(f"april reproduce: Fig. 2 (cancer, noise {', '.join(f'{s:g}' for s in noise)}) "
-          f"and Fig. 3 (mountain car), {runs} runs x {args.iterations} queries")
     studies.fig2(noise, runs=runs, iterations=args.iterations, seed=args.seed,
-                 out=os.path.join(args.out, "fig2"), resume=args.resume,
-                 preference=args.preference,
-                 progress=False if args.no_progress else None)
+                 out=os.path.join(out, "fig2"), resume=args.resume,
+                 preference=args.preference, progress=progress)
+    finish("fig2", {**common, "noise": list(noise), "preference": args.preference}, t0)
+    t0 = time.perf_counter()
     studies.fig3(runs=runs, iterations=args.iterations, seed=args.seed,
-                 out=os.path.join(args.out, "fig3"), resume=args.resume,
-                 progress=False if args.no_progress else None)
-    print(f"april reproduce: done in {time.perf_counter() - t0:.0f} s")
+                 out=os.path.join(out, "fig3"), resume=args.resume, progress=progress)
+    finish("fig3", common, t0)
+    if args.all:
+        from april_jax.studies import artificial, robustness
+
+        flags = ["--runs", str(runs), "--iterations", str(args.iterations), "--seed", str(args.seed)]
+        flags += ["--resume"] * args.resume + ["--no-progress"] * args.no_progress
+        t0 = time.perf_counter()
+        robustness.main(flags + ["--out", os.path.join(out, "robustness")])
+        finish("robustness", {**common, "flips": [0.0, 0.1, 0.2], "betas_cancer": [0.1],
+                              "betas_mc": [20.0]}, t0)
+        t0 = time.perf_counter()
+        swarm_runs = args.runs or 21
+        studies.swarm(runs=swarm_runs, iterations=args.iterations, seed=args.seed,
+                      out=os.path.join(out, "swarm"), resume=args.resume, progress=progress)
+        finish("swarm", {**common, "runs": swarm_runs, "targets": ["aggregation", "dispersion"]}, t0)
+        t0 = time.perf_counter()
+        fig1_runs = ["--runs", str(runs), "--seed", str(args.seed)] + ["--resume"] * args.resume
+        artificial.main(fig1_runs + ["--out", os.path.join(out, "fig1")])
+        finish("fig1", {"runs": runs, "iterations": 100, "seed": args.seed,
+                        "dims": [10, 20, 50, 100]}, t0)
+    print(f"april reproduce: done in {time.perf_counter() - t_all:.0f} s ({'; '.join(done)})")
     return 0

@@ -64,14 +64,16 @@ class Streams(NamedTuple):
       next: the run's key at the next query (a skip moves on to it too).
       es: the self-training search (the (1+λ)-ES or CMA-ES).
       demo: the rollout of the demonstration shown to the expert.
-      expert: the emulated expert's answer, ``fold_in(key, 1)``.
-      draw: Thompson sampling's posterior draw, ``fold_in(es, 21)``, fixed for
-        the whole search (``criterion="thompson"``).
+      expert: the emulated expert's answer (a noisy expert's coin, a
+        Boltzmann teacher's draw).
+      draw: Thompson sampling's posterior draw, fixed for the whole search
+        (``criterion="thompson"``).
 
-    Known and kept: ``expert`` equals ``es`` (``fold_in(key, 1)`` is
-    ``split(key, 3)[1]`` under partitionable threefry), so a noisy expert's
-    coin is correlated with the search's draws. Separating them moves every
-    number of every run; that is issue 27's change, not this module's.
+    The five are ``split(key, 5)``: no consumer derives its key from another's.
+    With JAX's partitionable threefry ``split(k, n)[i]`` is ``fold_in(k, i)``
+    whatever ``n`` is, so keys taken by ``fold_in`` beside a ``split`` of the
+    same parent collide (an earlier scheme's expert key was the search's);
+    deriving every stream here, from one ``split``, rules that out.
     """
 
     next: jax.Array
@@ -88,9 +90,7 @@ def streams(key: jax.Array) -> Streams:
       key: one run's key (a scalar key; ``vmap`` it over runs).
 
     Returns:
-      :class:`Streams`: ``next, es, demo = split(key, 3)``,
-      ``expert = fold_in(key, 1)``, ``draw = fold_in(es, 21)``.
+      :class:`Streams`: ``next, es, demo, expert, draw = split(key, 5)``.
     """
-    nxt, es, demo = jax.random.split(key, 3)
-    return Streams(next=nxt, es=es, demo=demo, expert=jax.random.fold_in(key, 1),
-                   draw=jax.random.fold_in(es, 21))
+    nxt, es, demo, expert, draw = jax.random.split(key, 5)
+    return Streams(next=nxt, es=es, demo=demo, expert=expert, draw=draw)

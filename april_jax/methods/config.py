@@ -55,8 +55,8 @@ class APRILConfig:
         underflow far below the best; the recorded ``fitness`` is in these
         units); ``"thompson"`` by ``⟨w̃, u⟩`` for one posterior draw per run
         per query, shared by the whole self-training search. Its key is
-        ``fold_in(k_es, 21)``, ``k_es`` the run's self-training key of the
-        query, so it is fixed within a search, differs between runs and
+        the query's ``draw`` stream (:func:`april_jax.core.keys.streams`),
+        so it is fixed within a search, differs between runs and
         queries (a skip included), and is reproduced by the same seed.
       C: RankSVM soft-margin weight (100).
       eps: ε of the sensorimotor clusters (0.5).

@@ -410,11 +410,11 @@ class APRILMethod:
 
     def _check_expert_answer(self, key, params):
         def one_query(key, params):
-            k_theta, k_demo = jax.random.split(key)
-            traj = rollout_jit(self.env, self.policy, self.policy.init(k_theta)[None, :], k_demo,
+            k = keys_lib.start(key)
+            traj = rollout_jit(self.env, self.policy, self.policy.init(k.theta)[None, :], k.demo,
                                params, 1, False, None)
             outcome = _index0(traj.outcome)
-            return self.expert(jax.random.fold_in(key, 1), outcome, outcome)
+            return self.expert(keys_lib.streams(k.run).expert, outcome, outcome)
 
         check_answers(jax.eval_shape(one_query, key, params), "APRILMethod", shape=(),
                       name=f"the answer of expert {type(self.expert).__name__}")

@@ -26,9 +26,9 @@ import numpy as np
 
 from april_jax._io import append_line, atomic_path, save_npz_atomic, write_bytes_atomic, write_text_atomic
 
-__all__ = ["Curve", "append_line", "atomic_path", "checkpoints", "health_table", "plot_curves",
-           "print_health", "read_csv", "save_figure", "save_npz_atomic", "summary_table",
-           "tidy_rows", "write_bytes_atomic", "write_csv", "write_text_atomic"]
+__all__ = ["Curve", "append_line", "atomic_path", "checkpoints", "health_table", "open_text",
+           "plot_curves", "print_health", "read_csv", "results_file", "save_figure", "save_npz_atomic",
+           "summary_table", "tidy_rows", "write_bytes_atomic", "write_csv", "write_text_atomic"]
 
 CHECKPOINTS = (5, 10, 15, 20, 25, 30, 40)
 
@@ -157,9 +157,26 @@ def print_health(curves: Sequence[Curve]) -> None:
                   f"benchmarks/studies/unconverged.py): " + "; ".join(cells))
 
 
+def open_text(path: str):
+    """Open a results file for reading as text: ``X.csv``, or ``X.csv.gz`` (gzip)
+    when the path ends in ``.gz`` (the repository keeps its large results compressed)."""
+    if path.endswith(".gz"):
+        import gzip
+        return gzip.open(path, "rt", encoding="utf-8", newline="")
+    return open(path, encoding="utf-8", newline="")
+
+
+def results_file(folder: str) -> str:
+    """A results folder's tidy CSV: ``results.csv``, else ``results.csv.gz`` if only that is
+    there (the compressed copy the repository holds; a fresh run's results.csv wins)."""
+    plain = os.path.join(folder, "results.csv")
+    packed = plain + ".gz"
+    return packed if not os.path.exists(plain) and os.path.exists(packed) else plain
+
+
 def read_csv(path: str) -> list[Curve]:
-    """Read a tidy CSV back into curves (runs and iterations must be complete)."""
-    with open(path) as f:
+    """Read a tidy CSV (or its ``.gz``) back into curves (runs and iterations must be complete)."""
+    with open_text(path) as f:
         rows = list(csv.DictReader(f))
     groups: dict[tuple[str, str], list[dict]] = {}
     for row in rows:

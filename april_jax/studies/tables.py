@@ -38,8 +38,9 @@ import numpy as np
 from april_jax.studies import report
 
 __all__ = ["Block", "FIG1_COLUMNS", "Fig1", "RULE_PAIRS", "UpdateResult", "add_table_arguments",
-           "blocks", "fig1_claims_table", "fig1_summary_table", "load", "load_fig1", "markdown",
-           "rule_pairs", "rules_table", "success_of", "swarm_table", "task_of", "update"]
+           "ages_table", "block_commits", "blocks", "fig1_claims_table", "fig1_summary_table", "load",
+           "load_fig1", "markdown", "provenance", "rule_pairs", "rules_table", "success_of",
+           "swarm_table", "task_of", "update"]
 
 def success_of(task: str) -> tuple[str, float]:
     """``(op, value)`` of a task's success, as its env says (``success_threshold()``):
@@ -75,7 +76,7 @@ def load(path: str) -> list[report.Curve]:
       FileNotFoundError: there is no such folder or file.
     """
     if os.path.isdir(path):
-        path = os.path.join(path, "results.csv")
+        path = report.results_file(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"tables: no results at {path} (give a study's results folder "
                                 f"or its results.csv)")
@@ -167,11 +168,11 @@ def load_fig1(path: str) -> Fig1:
     import csv
     import json
     folder = path if os.path.isdir(path) else os.path.dirname(path)
-    csv_path = os.path.join(folder, "results.csv") if os.path.isdir(path) else path
+    csv_path = report.results_file(folder) if os.path.isdir(path) else path
     if not os.path.isfile(csv_path):
         raise FileNotFoundError(f"tables: no Fig. 1 results at {csv_path}")
     cells: dict = {}
-    with open(csv_path, newline="", encoding="utf-8") as f:
+    with report.open_text(csv_path) as f:
         reader = csv.reader(f)
         header = tuple(next(reader))
         if header != FIG1_COLUMNS:
@@ -272,8 +273,8 @@ def _signed_plus(x: float) -> str:
 
 
 def _is_fig1(path: str) -> bool:
-    csv_path = os.path.join(path, "results.csv") if os.path.isdir(path) else path
-    with open(csv_path, encoding="utf-8") as f:
+    csv_path = report.results_file(path) if os.path.isdir(path) else path
+    with report.open_text(csv_path) as f:
         return f.readline().strip().split(",")[:3] == ["method", "dim", "run"]
 
 
@@ -318,33 +319,80 @@ def blocks(text: str) -> list[Block]:
 
 
 class UpdateResult(NamedTuple):
-    """What :func:`update` did to one page: block names changed, unchanged,
-    and skipped (``(name, reason)``: no results file here)."""
+    """What :func:`update` did to one page.
+
+    Attributes:
+      path: the page.
+      changed: blocks regenerated (with ``check``: the stale ones).
+      unchanged: blocks already up to date.
+      skipped: ``(name, reason)``: blocks another script renders (``--by``).
+      missing: ``(name, path)``: blocks whose results file is not there (a failure).
+      archived: ``(name, commit)``: tables kept as printed at ``commit``
+        (``--archived COMMIT``): their results are not in the repository.
+      commits: block name → the commit its results came from (``stamp.json``;
+        None when the results have no stamp), for the generated blocks.
+    """
     path: str
     changed: list
     unchanged: list
     skipped: list
+    missing: list = []
+    archived: list = []
+    commits: dict = {}
 
 
-def _block_table(args: str, root: str) -> str:
+def _block_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="block", add_help=False, exit_on_error=False)
-    ap.add_argument("results")
+    ap.add_argument("results", nargs="?")
     add_table_arguments(ap)
     ap.add_argument("--claims", action="store_true")  # Fig. 1: the paired-differences table
     ap.add_argument("--rules", choices=["best", "equal", "eubo", "thompson"],
                     default=None)  # rules_table's pairs (best_rules.py)
+    ap.add_argument("--by", default=None)  # another script renders the block
+    ap.add_argument("--archived", default=None)  # kept as printed at this commit
+    ap.add_argument("--ages", nargs="+", default=None)  # the table of every block's commit
+    return ap
+
+
+def _block_args(args: str) -> argparse.Namespace:
     try:
-        a = ap.parse_args(shlex.split(args))
+        a = _block_parser().parse_args(shlex.split(args))
     except (argparse.ArgumentError, SystemExit) as err:
         raise ValueError(f"tables: bad block arguments {args!r}: {err}") from None
+    if a.results is None and a.ages is None:
+        raise ValueError(f"tables: block arguments {args!r} name no results folder")
+    return a
+
+
+def provenance(folder: str, shown: str) -> str:
+    """The line under a generated table: which results, from which commit (``stamp.json``).
+
+    Args:
+      folder: the results folder on this machine.
+      shown: the folder as the page names it (relative to the repository root).
+    """
+    from april_jax.studies import stamp as stamps
+
+    st = stamps.read(folder)
+    if st is None or not st.get("commit"):
+        return f"<sub>Generated from `{shown}/` (no stamp.json: commit unknown).</sub>"
+    dirty = " with local changes" if st.get("dirty") else ""
+    return (f"<sub>Generated from `{shown}/`: results of commit `{st['commit'][:10]}`{dirty}, "
+            f"{st.get('devices', '?')} {st.get('platform', '')} device(s), "
+            f"{st.get('date', '?')[:10]}.</sub>")
+
+
+def _block_table(a: argparse.Namespace, root: str) -> str:
     path = os.path.join(root, a.results)
     if a.rules is not None:
-        return rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
-    if _is_fig1(path):
-        if a.claims:
-            return fig1_claims_table(load_fig1(path))
-        return fig1_summary_table(load_fig1(path), a.queries)
-    return markdown(load(path), settings=a.settings, methods=a.methods, queries=a.queries)
+        table = rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
+    elif _is_fig1(path):
+        table = fig1_claims_table(load_fig1(path)) if a.claims else fig1_summary_table(
+            load_fig1(path), a.queries)
+    else:
+        table = markdown(load(path), settings=a.settings, methods=a.methods, queries=a.queries)
+    folder = path if os.path.isdir(path) else os.path.dirname(path)
+    return f"{table}\n\n{provenance(folder, a.results.rstrip('/'))}"
 
 
 def _rendered_by(args: str) -> str | None:
@@ -358,21 +406,77 @@ def _rendered_by(args: str) -> str | None:
     return words[i + 1]
 
 
-def _results_file(args: str, root: str) -> str:
-    first = shlex.split(args)[0]
-    path = os.path.join(root, first)
-    return os.path.join(path, "results.csv") if not path.endswith(".csv") else path
+def _results_file(results: str, root: str) -> str:
+    path = os.path.join(root, results)
+    if path.endswith((".csv", ".csv.gz")):
+        return path
+    return report.results_file(path)
+
+
+def block_commits(pages: Sequence[str], root: str) -> list[tuple[str, str, str, str | None]]:
+    """Every block of ``pages``: ``(page, name, results, commit)``.
+
+    ``commit`` is the full commit of the results (their ``stamp.json``), the
+    ``--archived`` commit of a table kept as printed, or None (no stamp, or a
+    block another script renders).
+    """
+    rows = []
+    for page in pages:
+        with open(page, encoding="utf-8") as f:
+            text = f.read()
+        for b in blocks(text):
+            a = _block_args(b.args)
+            if a.ages is not None:
+                continue
+            if a.archived is not None:
+                rows.append((page, b.name, a.results, a.archived))
+                continue
+            from april_jax.studies import stamp as stamps
+            path = os.path.join(root, a.results)
+            folder = path if os.path.isdir(path) or not os.path.splitext(path)[1] else os.path.dirname(path)
+            st = stamps.read(folder) if os.path.isdir(folder) else None
+            rows.append((page, b.name, a.results, None if st is None else st.get("commit")))
+    return rows
+
+
+def ages_table(pages: Sequence[str], root: str, reference: str = "README.md") -> str:
+    """The blocks of ``pages`` whose results are older than ``reference``'s (or unknown).
+
+    ``reference``'s commit is the one its generated blocks share (the first
+    found). A row per block whose commit differs: the page, the block, its
+    results, its commit, and whether its table is archived.
+    """
+    rows = block_commits(pages, root)
+    ref_rows = [r for r in rows if os.path.basename(r[0]) == os.path.basename(reference)]
+    ref = next((c for _, _, _, c in ref_rows if c), None)
+    out = [f"Blocks whose results are not those of the README's commit `{(ref or '?')[:10]}`:", "",
+           "| page | block | results | commit |", "|---|---|---|---|"]
+    n = 0
+    for page, name, results, c in rows:
+        if c == ref and c is not None:
+            continue
+        n += 1
+        shown = "unknown" if c is None else f"`{c[:10]}`"
+        out.append(f"| {os.path.relpath(page, root)} | {name} | `{results}` | {shown} |")
+    if n == 0:
+        return f"Every block's results are those of the README's commit `{(ref or '?')[:10]}`."
+    return "\n".join(out)
 
 
 def update(path: str, names: Sequence[str] | None = None, *, check: bool = False,
-           root: str | None = None) -> UpdateResult:
+           root: str | None = None, pages: Sequence[str] | None = None) -> UpdateResult:
     """Regenerate the marked blocks of the page ``path`` (all, or those in ``names``).
 
-    A block whose results file is missing is skipped, and so is one marked
-    ``--by SCRIPT`` (another script renders it, e.g.
-    ``benchmarks/studies/ecosystem.py --update-docs``). With ``check`` nothing is
-    written (``changed`` then lists the stale blocks). The page is rewritten
-    atomically, and only when a block changed.
+    Each generated table is followed by its provenance line (the results
+    folder and the commit its ``stamp.json`` names). A block whose results file
+    is missing is reported in ``missing`` (a failure for ``tools/claims.py``);
+    one marked ``--by SCRIPT`` (another script renders it, e.g.
+    ``benchmarks/studies/ecosystem.py --update-docs``) is skipped; one marked
+    ``--archived COMMIT`` is kept as printed at that commit (its results are
+    not in the repository); one marked ``--ages PAGE ...`` lists the blocks
+    of those pages whose results are older than the README's. With ``check``
+    nothing is written (``changed`` then lists the stale blocks). The page is
+    rewritten atomically, and only when a block changed.
 
     Args:
       path: the page (markdown).
@@ -380,6 +484,7 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
       check: write nothing; report the stale blocks as ``changed``.
       root: the folder the blocks' results paths are relative to (default the
         current folder; ``tools/claims.py`` passes the repository root).
+      pages: the pages an ``--ages`` block looks at instead of its own list.
 
     Returns:
       :class:`UpdateResult`.
@@ -390,27 +495,37 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
     root = os.getcwd() if root is None else root
     with open(path, encoding="utf-8") as f:
         text = f.read()
-    changed, unchanged, skipped = [], [], []
+    changed, unchanged, skipped, missing, archived, commits = [], [], [], [], [], {}
     pieces, pos = [], 0
     for b in blocks(text):
         if names is not None and b.name not in names:
             continue
-        by = _rendered_by(b.args)
-        if by is not None:
-            skipped.append((b.name, f"rendered by {by}"))
+        a = _block_args(b.args)
+        if a.by is not None:
+            skipped.append((b.name, f"rendered by {a.by}"))
             continue
-        csv_path = _results_file(b.args, root)
-        if not os.path.exists(csv_path):
-            skipped.append((b.name, f"no {os.path.relpath(csv_path, root)}"))
+        if a.archived is not None:
+            archived.append((b.name, a.archived))
             continue
-        new = _block_table(b.args, root) + "\n"
+        if a.ages is not None:
+            listed = pages or [os.path.join(root, p) for p in a.ages]
+            new = ages_table([p for p in listed if os.path.isfile(p)], root) + "\n"
+        else:
+            csv_path = _results_file(a.results, root)
+            if not os.path.exists(csv_path):
+                missing.append((b.name, os.path.relpath(csv_path, root)))
+                continue
+            new = _block_table(a, root) + "\n"
+            from april_jax.studies import stamp as stamps
+            st = stamps.read(os.path.dirname(csv_path))
+            commits[b.name] = None if st is None else st.get("commit")
         (unchanged if new == text[b.start:b.end] else changed).append(b.name)
         pieces += [text[pos:b.start], new]
         pos = b.end
     pieces.append(text[pos:])
     if changed and not check:
         report.write_text_atomic(path, "".join(pieces))
-    return UpdateResult(path, changed, unchanged, skipped)
+    return UpdateResult(path, changed, unchanged, skipped, missing, archived, commits)
 
 
 # --------------------------------------------------------------------------- #

@@ -54,20 +54,63 @@ def _leaves(tree):
             for x in jax.tree.leaves(tree)]
 
 
-def test_streams_are_named_splits_of_the_key():
+def _distinct(named):
+    """Assert that no two of ``named`` (name -> key) are the same key."""
+    seen = {}
+    for name, k in named.items():
+        b = _data(k).tobytes()
+        assert b not in seen, f"{name} is the same key as {seen[b]}"
+        seen[b] = name
+
+
+def test_streams_are_five_independent_keys():
     k = jax.random.key(11)
     s = keys.streams(k)
     assert s._fields == ("next", "es", "demo", "expert", "draw")
-    parts = [keys.streams(k).next, s.es, s.demo]
-    assert len({_data(x).tobytes() for x in parts}) == 3  # three different keys
-    _same(keys.streams(k).draw, jax.random.fold_in(s.es, 21))
-    # The known overlap, left for issue 27: the expert's key is the search's.
-    _same(s.expert, s.es)
+    # The split written out: stream i is the i-th of split(key, 5).
+    for i, x in enumerate(s):
+        _same(x, jax.random.split(k, 5)[i])
+    _distinct(dict(zip(s._fields, s, strict=True)))
     st = keys.start(k)
     assert st._fields == ("theta", "demo", "eval", "run")
-    assert len({_data(x).tobytes() for x in st}) == 4
+    _distinct(dict(zip(st._fields, st, strict=True)))
     # Run r's key does not depend on how many runs share the batch.
     _same(keys.runs(k, 5)[:3], keys.runs(k, 3))
+
+
+@pytest.mark.parametrize("search", ["one_plus_lambda", "cmaes"])
+def test_no_stream_is_a_key_another_consumer_derives(search):
+    """Pairwise over every key the consumers of one run derive, three queries deep.
+
+    Besides the streams themselves, the keys their consumers take one level
+    down: the self-training search's (the (1+λ)-ES's ``split(es, 3)`` and
+    its per-generation ``split(·, generations)``, or CMA-ES's
+    ``split(es, (generations, 2))``: one search or the other runs) and the
+    rollouts' ``split(demo, K)``. The scheme this replaced fails here: the
+    expert's key was ``fold_in(key, 1) == split(key, 3)[1]``, the search's;
+    Thompson's draw, ``fold_in(es, 21)``, was CMA-ES's generation-10 key."""
+    run = jax.random.key(3)
+    st = keys.start(run)
+    named = {f"start.{n}": x for n, x in zip(st._fields, st, strict=True)}
+    named["run"] = run
+    key = st.run
+    for q in range(3):
+        s = keys.streams(key)
+        for n, x in zip(s._fields, s, strict=True):
+            if n != "next":
+                named[f"q{q}.{n}"] = x
+        if search == "one_plus_lambda":
+            k_init, k_eval, k_loop = jax.random.split(s.es, 3)
+            named.update({f"q{q}.es.init": k_init, f"q{q}.es.eval": k_eval, f"q{q}.es.loop": k_loop})
+            for g, x in enumerate(jax.random.split(k_loop, 24)):
+                named[f"q{q}.es.gen{g}"] = x
+        else:
+            for g, x in enumerate(jax.random.split(s.es, (24, 2)).reshape(-1)):
+                named[f"q{q}.cmaes/{g}"] = x
+        for i, x in enumerate(jax.random.split(s.demo, 11)):
+            named[f"q{q}.demo/{i}"] = x
+        key = s.next
+    _distinct(named)
 
 
 def test_the_loop_starts_each_run_with_its_start_keys():

@@ -10,6 +10,7 @@ from tiny_env import Reach
 
 import april_jax
 from april_jax import driver
+from april_jax.core import keys as keys_lib
 from april_jax.core.es import ESConfig, one_plus_lambda
 from april_jax.core.evaluate import evaluate
 from april_jax.core.policy import MLPPolicy
@@ -139,7 +140,7 @@ def test_propose_then_update_equals_step():
     state = jax.jit(method.init, static_argnums=2)(jax.random.key(4), PARAMS, 2)
     stepped, perf = jax.jit(method.step)(state, PARAMS)
     proposal = jax.jit(method.propose)(state, PARAMS)
-    keys = jax.vmap(lambda k: jax.random.fold_in(k, 1))(state.key)
+    keys = jax.vmap(lambda k: keys_lib.streams(k).expert)(state.key)
     answer = jax.vmap(method.expert)(keys, proposal.outcome, state.best_outcome)
     updated, perf2 = jax.jit(method.update)(state, proposal, answer, PARAMS)
     for a, b in zip(jax.tree.leaves(stepped), jax.tree.leaves(updated)):
