@@ -1,7 +1,7 @@
 """Check the paper's claims (docs/design.md §7) against the studies' CSVs.
 
     python tools/claims.py [--fig2 results/fig2/results.csv] [--fig3 results/fig3/results.csv]
-    python tools/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 40]
+    python tools/claims.py --markdown results/fig2 [--settings 0] [--queries 5 10 40]
     python tools/claims.py --update README.md docs/*.md [--block fig2] [--check]
 
 ``--update`` exits 1 when a block's results are missing (a failure, not a
@@ -159,7 +159,7 @@ def _tables(args) -> int:
         return 0
     found, stale, missing, commits = set(), [], [], {}
     for page in args.update:
-        r = tables.update(page, args.block, check=args.check, root=args.root, pages=args.update)
+        r = tables.update(page, args.block, check=args.check, root=args.root)
         found.update(r.changed + r.unchanged + [n for n, _ in r.skipped + r.missing + r.archived])
         for n in r.changed:
             print(f"{page}: {n} {'is stale' if args.check else 'regenerated'}")

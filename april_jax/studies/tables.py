@@ -1,6 +1,6 @@
 """Markdown tables of the studies, generated from their ``results.csv``.
 
-    python tools/claims.py --markdown results/full/fig2 [--settings 0] [--queries 5 10 15 40]
+    python tools/claims.py --markdown results/fig2 [--settings 0] [--queries 5 10 15 40]
     python tools/claims.py --update README.md docs/*.md [--block fig2] [--check]
 
 The command line is ``tools/claims.py``; this module renders. :func:`markdown`
@@ -26,6 +26,7 @@ that another script renders (the page's update skips it).
 from __future__ import annotations
 
 import argparse
+import glob
 import math
 import os
 import re
@@ -395,17 +396,6 @@ def _block_table(a: argparse.Namespace, root: str) -> str:
     return f"{table}\n\n{provenance(folder, a.results.rstrip('/'))}"
 
 
-def _rendered_by(args: str) -> str | None:
-    """The script named by a block's ``--by SCRIPT`` (it renders the block itself), or None."""
-    words = shlex.split(args)
-    if "--by" not in words:
-        return None
-    i = words.index("--by")
-    if i + 1 >= len(words):
-        raise ValueError(f"tables: block arguments {args!r}: --by needs a script name")
-    return words[i + 1]
-
-
 def _results_file(results: str, root: str) -> str:
     path = os.path.join(root, results)
     if path.endswith((".csv", ".csv.gz")):
@@ -464,7 +454,7 @@ def ages_table(pages: Sequence[str], root: str, reference: str = "README.md") ->
 
 
 def update(path: str, names: Sequence[str] | None = None, *, check: bool = False,
-           root: str | None = None, pages: Sequence[str] | None = None) -> UpdateResult:
+           root: str | None = None) -> UpdateResult:
     """Regenerate the marked blocks of the page ``path`` (all, or those in ``names``).
 
     Each generated table is followed by its provenance line (the results
@@ -473,8 +463,9 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
     one marked ``--by SCRIPT`` (another script renders it, e.g.
     ``benchmarks/studies/ecosystem.py --update-docs``) is skipped; one marked
     ``--archived COMMIT`` is kept as printed at that commit (its results are
-    not in the repository); one marked ``--ages PAGE ...`` lists the blocks
-    of those pages whose results are older than the README's. With ``check``
+    not in the repository); one marked ``--ages PAGE ...`` (pages or folders
+    of pages) lists the blocks of those pages whose results are older than
+    the README's. With ``check``
     nothing is written (``changed`` then lists the stale blocks). The page is
     rewritten atomically, and only when a block changed.
 
@@ -484,7 +475,6 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
       check: write nothing; report the stale blocks as ``changed``.
       root: the folder the blocks' results paths are relative to (default the
         current folder; ``tools/claims.py`` passes the repository root).
-      pages: the pages an ``--ages`` block looks at instead of its own list.
 
     Returns:
       :class:`UpdateResult`.
@@ -508,7 +498,10 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
             archived.append((b.name, a.archived))
             continue
         if a.ages is not None:
-            listed = pages or [os.path.join(root, p) for p in a.ages]
+            listed = []
+            for p in a.ages:  # a page, or a folder of pages
+                p = os.path.join(root, p)
+                listed += sorted(glob.glob(os.path.join(p, "*.md"))) if os.path.isdir(p) else [p]
             new = ages_table([p for p in listed if os.path.isfile(p)], root) + "\n"
         else:
             csv_path = _results_file(a.results, root)

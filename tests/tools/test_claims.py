@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import json
 import math
 import os
 import random
@@ -214,13 +215,15 @@ def test_update_rewrites_only_the_blocks(tmp_path):
     page = tmp_path / "page.md"
     page.write_text(PAGE, encoding="utf-8")
     r = tables.update(str(page), check=True, root=str(tmp_path))
-    assert r.changed == ["cancer"] and r.skipped[0][0] == "gone"
+    assert r.changed == ["cancer"] and r.skipped == []
+    assert r.missing == [("gone", os.path.join("missing-study", "results.csv"))]
     assert page.read_text(encoding="utf-8") == PAGE  # --check writes nothing
 
     r = tables.update(str(page), root=str(tmp_path))
-    assert r.changed == ["cancer"] and r.unchanged == [] and [n for n, _ in r.skipped] == ["gone"]
+    assert r.changed == ["cancer"] and r.unchanged == [] and [n for n, _ in r.missing] == ["gone"]
     text = page.read_text(encoding="utf-8")
-    want = tables.markdown(tables.load(str(tmp_path / "abl")), settings=["0"], queries=[5, 10])
+    want = (tables.markdown(tables.load(str(tmp_path / "abl")), settings=["0"], queries=[5, 10])
+            + "\n\n<sub>Generated from `abl/` (no stamp.json: commit unknown).</sub>")
     begin = "<!-- begin: cancer | abl --settings 0 --queries 5 10 -->\n"
     assert begin + want + "\n<!-- end: cancer -->" in text
     # everything outside the regenerated block is byte for byte the same
@@ -230,6 +233,71 @@ def test_update_rewrites_only_the_blocks(tmp_path):
 
     r = tables.update(str(page), root=str(tmp_path))
     assert r.changed == [] and r.unchanged == ["cancer"]
+
+
+def _stamp(folder, sha):
+    with open(os.path.join(folder, "stamp.json"), "w", encoding="utf-8") as f:
+        json.dump({"study": "abl", "commit": sha, "dirty": False, "devices": 2, "platform": "cpu",
+                   "date": "2026-12-20T10:00:00Z", "settings": {}}, f)
+
+
+def test_the_provenance_line_names_the_stamps_commit_and_the_readme_needs_one(tmp_path, capsys):
+    _synthetic(str(tmp_path / "abl"))
+    _synthetic(str(tmp_path / "other"))
+    _stamp(str(tmp_path / "abl"), "a" * 40)
+    page = tmp_path / "README.md"
+    page.write_text("<!-- begin: one | abl --settings 0 --queries 5 -->\n<!-- end: one -->\n"
+                    "<!-- begin: two | other --settings 0 --queries 5 -->\n<!-- end: two -->\n",
+                    encoding="utf-8")
+    r = tables.update(str(page), root=str(tmp_path))
+    assert r.commits == {"one": "a" * 40, "two": None}
+    text = page.read_text(encoding="utf-8")
+    assert "<sub>Generated from `abl/`: results of commit `aaaaaaaaaa`, 2 cpu device(s), 2026-12-20.</sub>" in text
+    # The README's tables must share one stamped commit.
+    assert claims.main(["--root", str(tmp_path), "--update", str(page), "--check"]) == 1
+    assert "do not all come from one commit" in capsys.readouterr().out
+    _stamp(str(tmp_path / "other"), "b" * 40)
+    assert claims.main(["--root", str(tmp_path), "--update", str(page)]) == 1  # a, b: two commits
+    _stamp(str(tmp_path / "other"), "a" * 40)
+    assert claims.main(["--root", str(tmp_path), "--update", str(page)]) == 0
+    assert claims.main(["--root", str(tmp_path), "--update", str(page), "--check"]) == 0
+    assert "every README table is from commit aaaaaaaaaa" in capsys.readouterr().out
+
+
+def test_archived_blocks_are_kept_and_the_ages_block_lists_the_old_ones(tmp_path, capsys):
+    _synthetic(str(tmp_path / "abl"))
+    _stamp(str(tmp_path / "abl"), "a" * 40)
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- begin: head | abl --settings 0 --queries 5 -->\n<!-- end: head -->\n",
+                      encoding="utf-8")
+    docs = tmp_path / "docs"
+    docs.mkdir()
+    old = "<!-- begin: old | gone-study --archived 1234567890ab -->\n| as printed |\n<!-- end: old -->\n"
+    (docs / "study.md").write_text(old, encoding="utf-8")
+    (docs / "index.md").write_text("<!-- begin: ages | --ages README.md docs -->\n<!-- end: ages -->\n",
+                                   encoding="utf-8")
+    pages = [str(readme), str(docs / "study.md"), str(docs / "index.md")]
+    assert claims.main(["--root", str(tmp_path), "--update", *pages]) == 0
+    assert (docs / "study.md").read_text(encoding="utf-8") == old  # kept as printed
+    assert "old archived (as printed at commit 1234567890" in capsys.readouterr().out
+    ages = (docs / "index.md").read_text(encoding="utf-8")
+    assert "README's commit `aaaaaaaaaa`" in ages
+    assert "| docs/study.md | old | `gone-study` | `1234567890` |" in ages
+    assert "head" not in ages  # the README's own block has the README's commit
+    assert claims.main(["--root", str(tmp_path), "--update", *pages, "--check"]) == 0
+
+
+def test_a_compressed_results_file_reads_as_the_plain_one(tmp_path):
+    import gzip
+    import shutil
+
+    _synthetic(str(tmp_path / "abl"))
+    plain = tables.markdown(tables.load(str(tmp_path / "abl")))
+    os.makedirs(tmp_path / "packed")
+    with open(tmp_path / "abl" / "results.csv", "rb") as f, gzip.open(tmp_path / "packed" / "results.csv.gz",
+                                                                       "wb") as g:
+        shutil.copyfileobj(f, g)
+    assert tables.markdown(tables.load(str(tmp_path / "packed"))) == plain
 
 
 def test_a_block_rendered_by_another_script_is_left_alone(tmp_path):
@@ -244,7 +312,7 @@ def test_a_block_rendered_by_another_script_is_left_alone(tmp_path):
     assert page.read_text(encoding="utf-8").startswith(
         "<!-- begin: eco | abl --by benchmarks/studies/ecosystem.py -->\n| its own |\n<!-- end: eco -->\n")
     page.write_text("<!-- begin: eco | abl --by -->\n<!-- end: eco -->\n", encoding="utf-8")
-    with pytest.raises(ValueError, match="--by needs a script name"):
+    with pytest.raises(ValueError, match="--by: expected one argument"):
         tables.update(str(page), root=str(tmp_path))
 
 
@@ -270,13 +338,18 @@ def test_command_line(tmp_path, capsys):
 
     page = tmp_path / "page.md"
     page.write_text(PAGE, encoding="utf-8")
+    # A block without its results fails, with or without --check.
+    assert claims.main(["--root", str(tmp_path), "--update", str(page)]) == 1
+    assert "gone FAILS: its results" in capsys.readouterr().out
+    page.write_text(PAGE.replace("<!-- begin: gone | missing-study -->\n| kept |\n<!-- end: gone -->\n", ""),
+                    encoding="utf-8")
     assert claims.main(["--root", str(tmp_path), "--update", str(page), "--check"]) == 1
     assert claims.main(["--root", str(tmp_path), "--update", str(page)]) == 0
     assert claims.main(["--root", str(tmp_path), "--update", str(page), "--check"]) == 0
     assert claims.main(["--root", str(tmp_path), "--update", str(page), "--block", "nosuch"]) == 2
     out = capsys.readouterr().out
     assert "cancer is stale" in out and "cancer regenerated" in out and "cancer up to date" in out
-    assert "gone skipped" in out and "no block named nosuch" in out
+    assert "no block named nosuch" in out
 
 
 # --------------------------------------------------------------------------- #

@@ -1,0 +1,52 @@
+"""The golden run (tools/golden.py): today's code gives the committed numbers.
+
+A change that moves any result — a key, a rule, a solver tolerance — fails
+here, to be followed by ``python tools/golden.py --update`` and the
+regeneration of the published results (``april reproduce --all``). The
+tolerance, float32 rounding on another CPU and no more, is justified in the
+tool's docstring; the second test checks that the comparison sees a move
+just beyond it and lets rounding pass.
+"""
+
+import importlib.util
+import os
+
+import numpy as np
+
+_spec = importlib.util.spec_from_file_location(
+    "_tool_golden", os.path.join(os.path.dirname(__file__), "..", "..", "tools", "golden.py"))
+golden = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(golden)
+
+
+def test_todays_code_gives_the_golden_numbers():
+    committed = golden.read()
+    assert len(committed) >= len(golden.SETTINGS)  # every setting has at least its value column
+    problems = golden.compare(golden.compute(), committed)
+    assert problems == [], "\n".join(problems)
+
+
+def test_the_comparison_sees_a_move_and_lets_rounding_pass():
+    from april_jax.studies.report import Curve
+
+    committed = golden.read()
+    (method, setting, _), value = next((k, v) for k, v in committed.items() if k[2] == "value")
+    extras = {k[2]: v for k, v in committed.items() if k[:2] == (method, setting) and k[2] != "value"}
+
+    def curves(v):
+        out = []
+        for m, s in {k[:2] for k in committed}:
+            if (m, s) == (method, setting):
+                out.append(Curve(m, s, v, extras))
+            else:
+                out.append(Curve(m, s, committed[(m, s, "value")],
+                                 {k[2]: x for k, x in committed.items() if k[:2] == (m, s) and k[2] != "value"}))
+        return out
+
+    scale = np.nanmax(np.abs(value))
+    rounded = value + 10 * np.finfo(np.float32).eps * scale  # ten float32 ulps of the scale
+    assert golden.compare(curves(rounded), committed) == []
+    moved = value.copy()
+    moved[1, 4] += 3 * golden.RTOL * scale
+    problems = golden.compare(curves(moved), committed)
+    assert len(problems) == 1 and "run 1 query 5" in problems[0]
