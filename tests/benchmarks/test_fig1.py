@@ -11,15 +11,21 @@ import os
 
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 
 def _script():
+    """The study behind benchmarks/paper/fig1_artificial.py (a thin wrapper over
+    :mod:`april_jax.studies.artificial`, whose ``main`` it runs)."""
+    from april_jax.studies import artificial
+
     spec = importlib.util.spec_from_file_location(
         "fig1_artificial", os.path.join(os.path.dirname(__file__), "..", "..", "benchmarks", "paper",
                                         "fig1_artificial.py"))
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module
+    assert module.main is artificial.main
+    return artificial
 
 
 def _text(path):
@@ -85,9 +91,11 @@ def test_fig1_csv_resume_and_solvers(tmp_path, capsys):
     out_b = str(tmp_path / "b")
     fig1.main(["--dims", "4", "--runs", "3", "--iterations", "6", "--out", out_b, "--methods", "AEUS",
                "--warm", "archive"])
-    a = [r["value"] for r in rows if r["method"] == "AEUS"]
-    b = [r["value"] for r in _rows(os.path.join(out_b, "results.csv"))]
-    assert a == b
+    a = [float(r["value"]) for r in rows if r["method"] == "AEUS"]
+    b = [float(r["value"]) for r in _rows(os.path.join(out_b, "results.csv"))]
+    # The two warm starts are two programs: ⟨u_best, w*⟩ to float32 reordering; a
+    # different pick would move a value by far more.
+    assert_close_f32(np.asarray(b), np.asarray(a))
 
 
 @pytest.mark.parametrize("bad", [["--runs", "0"], ["--iterations", "1000"], ["--dims", "1"],

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 from tiny_env import Reach
 
 import april_jax
@@ -124,10 +125,12 @@ def test_the_loop_starts_each_run_with_its_start_keys():
         _same(state.key[r], st.run)
         _same(state.eval_key[r], st.eval)
         theta = method.policy.init(st.theta)
-        np.testing.assert_array_equal(state.archive.theta[r, 0], theta)
+        # The init program (3 runs) vs one eager draw and one rollout: two programs,
+        # to float32 reordering; another key would give other values altogether.
+        assert_close_f32(state.archive.theta[r, 0], theta)
         # The first demonstration was rolled out with the start's demo key.
         traj = rollout_jit(env, method.policy, theta[None], st.demo, params)
-        np.testing.assert_array_equal(state.outcomes.distance[r, 0], traj.outcome.distance[0, 0])
+        assert_close_f32(state.outcomes.distance[r, 0], traj.outcome.distance[0, 0])
         other = rollout_jit(env, method.policy, theta[None], st.eval, params)
         assert other.outcome.distance[0, 0] != traj.outcome.distance[0, 0]
 
@@ -164,9 +167,10 @@ def test_the_loops_proposal_draws_the_query_streams(monkeypatch):
     np.testing.assert_array_equal(seen["es"], _data(streams.es))
     np.testing.assert_array_equal(seen["draw"], _data(streams.draw))
     _same(proposal.key, streams.next)
-    for r in range(2):  # the demonstration, re-rolled with the demo key, bit for bit
+    for r in range(2):  # the demonstration, re-rolled with the demo key
         traj = rollout_jit(env, method.policy, proposal.theta[r][None], streams.demo[r], params)
-        np.testing.assert_array_equal(traj.sensorimotor[0, 0], proposal.trajectory_sm[r])
+        # a rollout alone vs inside the proposal's program: to float32 reordering
+        assert_close_f32(traj.sensorimotor[0, 0], proposal.trajectory_sm[r])
         other = rollout_jit(env, method.policy, proposal.theta[r][None], streams.es[r], params)
         assert not np.array_equal(other.sensorimotor[0, 0], proposal.trajectory_sm[r])
 
@@ -185,8 +189,9 @@ def test_the_loops_expert_answers_with_the_expert_stream():
     assert not np.array_equal(answers, wrong)  # the key decides the coin's answers
     updated, _ = jax.jit(lambda s, p, a: method.update(s, p, a, params))(
         state, proposal, answer_code(answers))
-    for a, b in zip(_leaves(stepped), _leaves(updated), strict=True):
-        np.testing.assert_array_equal(a, b)
+    # One jitted step vs propose and update jitted apart: two programs, floats to
+    # float32 reordering, answers, counts and keys exactly.
+    assert_close_f32(updated, stepped)
 
 
 def test_a_session_under_a_coin_is_the_batched_run_and_its_log_replays(tmp_path):
@@ -198,9 +203,11 @@ def test_a_session_under_a_coin_is_the_batched_run_and_its_log_replays(tmp_path)
                        notify=lambda m: None)
     assert s.run(person.EmulatedAnswers(expert, name="flip=0.5")) == "done"
     res = april_jax.run(env, CONFIG, key=4, runs=1, iterations=5, expert=expert, progress=False)
-    np.testing.assert_array_equal(s.state.archive.theta, res.state.archive.theta)
-    np.testing.assert_array_equal(s.state.archive.ranking.alpha, res.state.archive.ranking.alpha)
-    np.testing.assert_array_equal([r["value"] for r in s.answers], res.value[0])
+    # The session's three jitted pieces vs the batched run's one step: two programs,
+    # to float32 reordering (another answer would move them by far more).
+    assert_close_f32(s.state.archive.theta, res.state.archive.theta)
+    assert_close_f32(s.state.archive.ranking.alpha, res.state.archive.ranking.alpha)
+    assert_close_f32(np.asarray([r["value"] for r in s.answers]), res.value[0])
     answers = [r["answer"] for r in person.read_log(log).answers]
     assert "y" in answers and "n" in answers
     rep = person.replay(log, env=env, params=params, config=CONFIG)

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 import envs
 from april_jax.core.policy import MLPPolicy
@@ -79,7 +80,8 @@ def test_common_random_numbers_batch_equals_loop():
     batch = rollout(env, pol, thetas, key, params, 3, common_random_numbers=True)
     for p in range(4):
         one = rollout(env, pol, thetas[p:p + 1], key, params, 3, common_random_numbers=True)
-        jax.tree.map(lambda b, o: np.testing.assert_array_equal(b[p], o[0]), batch, one)
+        # 4 policies vs 1 are two programs: to float32 reordering (flags, lengths exactly)
+        assert_close_f32(jax.tree.map(lambda o: o[0], one), jax.tree.map(lambda b: b[p], batch))
     # Same policy twice under CRN: identical trajectories; without CRN: not.
     twice = jnp.stack([thetas[0], thetas[0]])
     crn = rollout(env, pol, twice, key, params, 3, common_random_numbers=True)
@@ -167,7 +169,9 @@ def test_early_exit_equals_plain_scan(chunk):
     for thetas in (pump, pol.init(jax.random.key(0), (6,))):  # all reach the top / most do not
         plain = rollout(env, pol, thetas, jax.random.key(0), params, early_exit_chunk=0)
         early = rollout(env, pol, thetas, jax.random.key(0), params, early_exit_chunk=chunk)
-        jax.tree.map(np.testing.assert_array_equal, plain, early)
+        # the chunked while loop vs the plain scan: two programs, to float32 reordering
+        # (steps, flags and lengths exactly: a step more or less would show there)
+        assert_close_f32(early, plain)
     assert bool(jnp.all(plain.outcome.reached)) is False
     # invalid steps hold exactly zero
     assert float(jnp.abs(jnp.where(plain.valid[..., None], 0.0, plain.sensorimotor)).max()) == 0.0
@@ -198,8 +202,9 @@ def _stepped_states(env, policy, theta, traj_key, params):
 @pytest.mark.parametrize("case", ["mountain_car", "cancer"])
 def test_recorded_states_follow_env_step_and_leave_the_trajectory_unchanged(case):
     """``record_states=True`` adds every step's state and action, equal to a
-    Python loop over env.step with the same keys; everything else is bit for
-    bit the trajectory without it (on mountain car: against the early-exit loop)."""
+    Python loop over env.step with the same keys; everything else is the
+    trajectory without it, to float32 reordering (on mountain car: against the
+    early-exit loop)."""
     if case == "mountain_car":
         env, params = envs.MountainCar(), envs.MountainCarParams(max_steps=300)
         pol = MLPPolicy.for_env(env)
@@ -215,7 +220,8 @@ def test_recorded_states_follow_env_step_and_leave_the_trajectory_unchanged(case
     plain = rollout(env, pol, thetas, key, params, k, crn)
     recorded = rollout(env, pol, thetas, key, params, k, crn, record_states=True)
     assert plain.states is None and plain.actions is None
-    jax.tree.map(np.testing.assert_array_equal, plain, recorded._replace(states=None, actions=None))
+    # record_states=True is another compiled program: to float32 reordering
+    assert_close_f32(recorded._replace(states=None, actions=None), plain)
     if case == "mountain_car":
         assert bool(recorded.outcome.reached[0, 0]) and not bool(jnp.all(recorded.outcome.reached))
     T = env.horizon(params)

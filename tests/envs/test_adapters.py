@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 import envs
 
@@ -240,7 +241,7 @@ def test_brax_dynamics_equal_brax_step_and_errors():
     res = env.reset(key, params)
     with jax.numpy_rank_promotion("allow"):
         theirs = jax.jit(benv.reset)(key)
-    np.testing.assert_array_equal(res.obs, theirs.obs)
+    assert_close_f32(res.obs, theirs.obs)  # our eager reset vs brax's jitted one
     ret = 0.0
     for t in range(length + 3):
         a = jnp.asarray([0.3 * np.sin(t)], jnp.float32)  # gentle: the pole stays up

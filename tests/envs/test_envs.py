@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 import envs
 from envs.cancer import death_probability
@@ -359,9 +360,9 @@ def test_cancer_whole_treatment_trajectory_runs_past_death():
     cut = rollout(envs.Cancer(trajectory="until_death"), policy, thetas, jax.random.key(4),
                   params, 16)
     # Same keys, same deaths, same final sums: only what the learner sees differs.
+    # The two trajectory options are two programs: the sums to float32 reordering.
     np.testing.assert_array_equal(np.asarray(cut.outcome.alive), alive)
-    np.testing.assert_array_equal(np.asarray(cut.outcome.final_sum),
-                                  np.asarray(traj.outcome.final_sum))
+    assert_close_f32(cut.outcome.final_sum, traj.outcome.final_sum)
     lived = np.asarray(cut.outcome.months_lived)
     length = np.asarray(cut.length)
     assert np.all(length[alive] == 12)

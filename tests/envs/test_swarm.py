@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 import envs
 from april_jax.core.policy import MLPPolicy
@@ -181,8 +182,9 @@ def test_swarm_rollout_chunked_equals_plain_scan():
     thetas = policy.init(jax.random.key(4), (3,))
     a = rollout(env, policy, thetas, jax.random.key(0), params, early_exit_chunk=5)
     b = rollout(env, policy, thetas, jax.random.key(0), params, early_exit_chunk=0)
-    np.testing.assert_array_equal(np.asarray(a.sensorimotor), np.asarray(b.sensorimotor))
-    np.testing.assert_array_equal(np.asarray(a.outcome.spread), np.asarray(b.outcome.spread))
+    # the chunked loop vs the plain scan: two programs, to float32 reordering
+    assert_close_f32(a.sensorimotor, b.sensorimotor)
+    assert_close_f32(a.outcome.spread, b.outcome.spread)
 
 
 def test_paths_match_the_rollout_outcome():

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 import envs
 from april_jax.core.evaluate import evaluate
@@ -368,11 +369,13 @@ def test_cmaes_run_does_not_depend_on_batch_size(mountain_car, cma_study):
     env, params = mountain_car
     method, (states3, perfs3) = cma_study
     states1, perfs1 = _drive(method, params, jax.random.key(11), 1, 3)
-    # Run r is a function of its run key fold_in(key, r) alone.
+    # Run r is a function of its run key fold_in(key, r) alone. R = 1 vs R = 3 are
+    # two programs: the values (whole steps) exactly, the CMA state's floats to
+    # float32 reordering (another ranking in the search would move them by far more).
     for p1, p3 in zip(perfs1, perfs3):
         np.testing.assert_array_equal(p1.value[0], p3.value[0])
     for a, b in zip(states1[-1].cma, states3[-1].cma):
-        np.testing.assert_array_equal(a[0], b[0])
+        assert_close_f32(a[0], b[0])
     np.testing.assert_array_equal(jax.random.key_data(states1[-1].key[0]),
                                   jax.random.key_data(states3[-1].key[0]))
 

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 import envs
 from april_jax.core import es
@@ -198,9 +199,11 @@ def test_select_closest_records_the_policy_closest_to_the_expert(closest_runs):
 
 def test_select_changes_what_is_recorded_not_the_search(closest_runs, short_runs):
     closest, last = closest_runs[3], short_runs[3]
+    # select="closest" vs "last" are two compiled programs: the search's floats to
+    # float32 reordering (a flipped decision in it would move them by far more).
     for a, b in zip(closest, last):
         for name in ("theta", "mu_bar", "mu_last", "distance", "search_value"):
-            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+            assert_close_f32(getattr(a, name), getattr(b, name), err_msg=name)
     for b in last[1:]:  # "last" records θ_i itself
         np.testing.assert_array_equal(b.report_theta, b.theta)
 

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 from tiny_env import Reach
 
 import april_jax
@@ -112,9 +113,11 @@ def test_loop_learns_on_a_tiny_env(six_runs):
 
 def test_loop_is_deterministic_and_runs_are_independent_of_batch(six_runs):
     again = _run(6)
-    np.testing.assert_array_equal(again.value, six_runs.value)
+    np.testing.assert_array_equal(again.value, six_runs.value)  # one program twice: bit for bit
     alone = _run(1)
-    np.testing.assert_array_equal(alone.value[0], six_runs.value[0])
+    # R = 1 vs R = 6 are two programs: to float32 reordering. A flipped decision in
+    # the search (another accepted offspring, another answer) moves a value by far more.
+    assert_close_f32(alone.value[0], six_runs.value[0])
     other = _run(6, seed=1)
     assert not np.array_equal(other.value, six_runs.value)
 
@@ -143,11 +146,11 @@ def test_propose_then_update_equals_step():
     keys = jax.vmap(lambda k: keys_lib.streams(k).expert)(state.key)
     answer = jax.vmap(method.expert)(keys, proposal.outcome, state.best_outcome)
     updated, perf2 = jax.jit(method.update)(state, proposal, answer, PARAMS)
-    for a, b in zip(jax.tree.leaves(stepped), jax.tree.leaves(updated)):
-        if jnp.issubdtype(a.dtype, jax.dtypes.prng_key):
-            a, b = jax.random.key_data(a), jax.random.key_data(b)
-        np.testing.assert_array_equal(a, b)
-    np.testing.assert_array_equal(perf.value, perf2.value)
+    # One jitted step vs propose, expert and update jitted apart: two programs, so
+    # floats to float32 reordering; counts, answers, indices and keys exactly (a
+    # flipped decision would also move the floats by far more than the tolerance).
+    assert_close_f32(updated, stepped)
+    assert_close_f32(perf2.value, perf.value)
 
 
 def test_noisy_expert_flips_answers():
@@ -299,11 +302,14 @@ import jax, numpy as np
 assert jax.local_device_count() == 2, jax.devices()
 import april_jax
 from april_jax.core.es import ESConfig
+from close import assert_close_f32
 from tiny_env import Reach
 cfg = april_jax.APRILConfig(es=ESConfig(budget=42))
 one = april_jax.run(Reach(), cfg, key=5, runs=4, iterations=4, progress=False, devices=1)
 two = april_jax.run(Reach(), cfg, key=5, runs=3, iterations=4, progress=False, devices=2)
-np.testing.assert_allclose(one.value[:3], two.value, rtol=1e-6)
+# Two devices vs one (and R = 3 vs 4): other programs, values to float32 reordering
+# (a flipped decision would move them by far more); the decisions exactly.
+assert_close_f32(two.value, one.value[:3])
 np.testing.assert_array_equal(one.state.archive.ranking.best[:3], two.state.archive.ranking.best)
 np.testing.assert_array_equal(one.state.archive.ranking.winner[:3], two.state.archive.ranking.winner)
 assert two.value.shape == (3, 4) and two.state.archive.ranking.count.shape == (3,)
@@ -381,7 +387,8 @@ def test_best_utility_in_the_loop_follows_the_learned_utility():
                 assert float(got[r]) == float(every[r, b])
             theta = np.asarray(state.archive.theta[r, b])
             ref = evaluate(ENV, POLICY, jnp.asarray(theta)[None], state.eval_key[r], PARAMS, 1)
-            assert float(perf.value[r, 0]) == float(ref.value[0])
+            # evaluate inside the jitted step (3 runs) vs alone: two programs
+            assert_close_f32(perf.value[r, 0], ref.value[0])
 
 
 def test_best_rule_is_validated_and_last_winner_is_the_default():

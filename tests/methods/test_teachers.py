@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 from tiny_env import Reach, ReachOutcome
 
 import april_jax
@@ -187,12 +188,13 @@ def test_equal_answers_are_ignored_or_tied_as_configured():
         APRILConfig(equal="half")
 
 
-def test_codes_from_an_all_off_teacher_give_the_emulated_loop_bit_for_bit():
+def test_codes_from_an_all_off_teacher_give_the_emulated_loop():
     plain = _run(None)
     coded = _run(teachers.SimTeacher(ENV))
-    np.testing.assert_array_equal(plain.value, coded.value)
-    for a, b in zip(jax.tree.leaves(plain.state.archive), jax.tree.leaves(coded.state.archive)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # Another expert is another compiled program: floats to float32 reordering,
+    # counts and indices exactly (a different answer would move the floats by far more).
+    assert_close_f32(coded.value, plain.value)
+    assert_close_f32(coded.state.archive, plain.state.archive)
 
 
 # ----- the myopic teacher and the discounted per-step score ------------------
@@ -209,9 +211,10 @@ def test_discounted_mountain_car_has_the_closed_form_and_changes_nothing_else():
     thetas = policy.init(jax.random.key(2), (64,)) * 3.0
     plain = rollout(mc, policy, thetas, jax.random.key(0), params, 1)
     disc = rollout(wrapped, policy, thetas, jax.random.key(0), params, 1)
-    for a, b in zip(plain.outcome, disc.outcome.inner):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    np.testing.assert_array_equal(plain.sensorimotor, disc.sensorimotor)
+    # The wrapped env's rollout is another program: to float32 reordering (the
+    # flags and step counts exactly).
+    assert_close_f32(disc.outcome.inner, plain.outcome)
+    assert_close_f32(disc.sensorimotor, plain.sensorimotor)
     reached = np.asarray(plain.outcome.reached)
     n = np.where(reached, np.asarray(plain.outcome.steps), mc.horizon(params))
     expected = -(1.0 - gamma ** n) / (1.0 - gamma)  # −Σ_{t<n} γ^(n−1−t)

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 from tiny_env import Reach
 
 import april_jax
@@ -68,13 +69,15 @@ def _records(path):
 
 def test_a_session_with_an_emulated_expert_is_the_batched_run(tmp_path):
     # The same expert interface: the interactive pipeline with the emulated
-    # expert is run 0 of april_jax.run with the same seed, bit for bit.
+    # expert is run 0 of april_jax.run with the same seed. The session's three
+    # jitted pieces and the run's one step are two programs: to float32
+    # reordering (another answer or accepted offspring would move them by far more).
     s = _session(tmp_path / "log.jsonl", iterations=8)
     assert s.run(ia.EmulatedAnswers(EmulatedExpert(ENV))) == "done"
     res = april_jax.run(ENV, CONFIG, key=3, runs=1, iterations=8, progress=False)
-    np.testing.assert_array_equal(s.state.archive.theta, res.state.archive.theta)
-    np.testing.assert_array_equal(s.state.archive.ranking.alpha, res.state.archive.ranking.alpha)
-    np.testing.assert_array_equal([r["value"] for r in s.answers], res.value[0])
+    assert_close_f32(s.state.archive.theta, res.state.archive.theta)
+    assert_close_f32(s.state.archive.ranking.alpha, res.state.archive.ranking.alpha)
+    assert_close_f32(np.asarray([r["value"] for r in s.answers]), res.value[0])
     recs = _records(tmp_path / "log.jsonl")
     assert recs[0]["type"] == "session" and recs[0]["seed"] == 3 and recs[0]["env"] == "reach"
     assert [r["iteration"] for r in recs[1:]] == list(range(1, 9))

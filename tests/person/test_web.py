@@ -21,6 +21,7 @@ import warnings
 
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 pytest.importorskip("starlette")
 pytest.importorskip("httpx")
@@ -330,7 +331,8 @@ def test_views_retrace_the_judged_trajectory_in_physical_units(tmp_path):
                    config=APRILConfig(es=ESConfig(budget=22)), notify=lambda m: None)
     shown = s.best
     tr = web_views.trace(env, s.method.policy, shown.theta, shown.key, params)
-    np.testing.assert_array_equal(tr.sensorimotor, shown.sm)
+    # a rollout with record_states vs the session's demonstration: two programs
+    assert_close_f32(tr.sensorimotor, shown.sm)
     np.testing.assert_array_equal(tr.valid, shown.valid)
     v = web_views.view(env, params, s.method.policy, shown)
     assert v["kind"] == "patient" and v["frames"] == env.horizon(params) + 1

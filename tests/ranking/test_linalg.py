@@ -9,6 +9,7 @@ import textwrap
 import jax
 import jax.numpy as jnp
 import numpy as np
+from close import assert_close_f32
 
 from april_jax.ranking.ranksvm import linalg
 
@@ -22,9 +23,11 @@ def test_vmap_equals_a_loop_of_single_problems():
         ref = np.linalg.qr(x, mode="r")  # numpy's LAPACK, signs aside
         np.testing.assert_allclose(np.abs(r), np.abs(ref), rtol=1e-4, atol=1e-5)
         np.testing.assert_allclose(r.T @ r, x.T @ x, rtol=1e-4, atol=1e-4)  # RᵀR = XᵀX
-    # Bit for bit what the plain call gives, batched or one at a time.
-    np.testing.assert_array_equal(got, np.asarray(jax.vmap(lambda a: jnp.linalg.qr(a, mode="r"))(xs)))
-    np.testing.assert_array_equal(got[2], np.asarray(linalg.qr_r(xs[2])))
+    # What the plain call gives, batched or one at a time: the lax.map of single
+    # LAPACK calls vs one batched call, and jit(vmap) vs one eager call, are other
+    # programs (the same kernel per matrix, but nothing promises their bits).
+    assert_close_f32(got, np.asarray(jax.vmap(lambda a: jnp.linalg.qr(a, mode="r"))(xs)))
+    assert_close_f32(got[2], np.asarray(linalg.qr_r(xs[2])))
 
 
 def test_triangular_solves_batched_either_argument_and_nested():

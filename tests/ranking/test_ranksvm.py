@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from close import assert_close_f32
 
 from april_jax.ranking import ranksvm
 from april_jax.ranking.ranksvm import single
@@ -361,7 +362,8 @@ def test_warm_start_equals_cold_start():
     # From the cold solution: already converged, nothing to do.
     again = ranksvm.solve(rows, mask, alpha0=cold.alpha)
     assert int(again.iterations) == 0 and bool(again.converged)
-    np.testing.assert_array_equal(np.asarray(again.w), np.asarray(cold.w))
+    # w = Dᵀα from the same α, in the warm start's program vs the cold solve's.
+    assert_close_f32(again.w, cold.w)
     # From elsewhere (out of the box too: it is clipped): the same optimum.
     for start in (jnp.full(30, C), jnp.asarray(rng.uniform(-50, 150, 30), jnp.float32)):
         warm = ranksvm.solve(rows, mask, alpha0=start)
