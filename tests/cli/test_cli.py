@@ -137,3 +137,43 @@ def test_run_capacity_reaches_the_method(tmp_path, capsys, monkeypatch):
     with pytest.raises(SystemExit):
         cli.main(["run", "--env", "cancer", "--method", "april", "--capacity", "0", *out])
     assert "--capacity must be an integer >= 1" in capsys.readouterr().err
+
+
+_DEVICES = """
+import sys
+import jax
+from april_jax.cli import main, run
+seen = []
+run._reproduce = lambda args: seen.append(jax.device_count()) or 0  # stop before any study
+main(["reproduce", "--quick", *sys.argv[1:]])
+print("devices", seen[0])
+"""
+
+
+@pytest.mark.parametrize("flags, xla, want", [
+    ([], None, None),                       # every CPU core
+    (["--devices", "3"], None, 3),
+    ([], "--xla_force_host_platform_device_count=5", 5),            # an explicit XLA_FLAGS
+    (["--devices", "2"], "--xla_force_host_platform_device_count=5", 2),  # --devices wins
+])
+def test_the_cli_uses_every_core_unless_told(flags, xla, want):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    if xla is not None:
+        env["XLA_FLAGS"] = xla
+    r = subprocess.run([sys.executable, "-c", _DEVICES, *flags], capture_output=True, text=True,
+                       env=env, timeout=120, check=False)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-2:] == ["devices", str(want or os.cpu_count())]
+
+
+def test_reproduce_rejects_quick_with_all_and_bad_devices(capsys):
+    for argv in (["reproduce", "--quick", "--all"], ["reproduce", "--devices", "0"]):
+        with pytest.raises(SystemExit) as e:
+            cli.main(argv)
+        assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "not allowed with argument" in err and "--devices" in err
