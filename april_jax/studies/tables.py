@@ -37,6 +37,7 @@ from typing import NamedTuple
 import numpy as np
 
 from april_jax.studies import report
+from april_jax.studies import stamp as stamps
 
 __all__ = ["Block", "FIG1_COLUMNS", "Fig1", "RULE_PAIRS", "UpdateResult", "add_table_arguments",
            "ages_table", "block_commits", "blocks", "fig1_claims_table", "fig1_summary_table", "load",
@@ -372,8 +373,6 @@ def provenance(folder: str, shown: str) -> str:
       folder: the results folder on this machine.
       shown: the folder as the page names it (relative to the repository root).
     """
-    from april_jax.studies import stamp as stamps
-
     st = stamps.read(folder)
     if st is None or not st.get("commit"):
         return f"<sub>Generated from `{shown}/` (no stamp.json: commit unknown).</sub>"
@@ -421,7 +420,6 @@ def block_commits(pages: Sequence[str], root: str) -> list[tuple[str, str, str, 
             if a.archived is not None:
                 rows.append((page, b.name, a.results, a.archived))
                 continue
-            from april_jax.studies import stamp as stamps
             path = os.path.join(root, a.results)
             folder = path if os.path.isdir(path) or not os.path.splitext(path)[1] else os.path.dirname(path)
             st = stamps.read(folder) if os.path.isdir(folder) else None
@@ -509,7 +507,6 @@ def update(path: str, names: Sequence[str] | None = None, *, check: bool = False
                 missing.append((b.name, os.path.relpath(csv_path, root)))
                 continue
             new = _block_table(a, root) + "\n"
-            from april_jax.studies import stamp as stamps
             st = stamps.read(os.path.dirname(csv_path))
             commits[b.name] = None if st is None else st.get("commit")
         (unchanged if new == text[b.start:b.end] else changed).append(b.name)
