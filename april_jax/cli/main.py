@@ -6,7 +6,8 @@
               --out DIR [--resume]
               [--budget B] [--no-progress] [--expert TEACHER] [--best RULE] [--equal RULE]
               [--criterion {aeus,eubo,thompson,utility}]
-    april reproduce [--quick] [--runs R] [--iterations T] [--out DIR] [--resume]
+    april reproduce [--quick | --all] [--runs R] [--iterations T] [--out DIR] [--resume]
+                    [--devices N] [--jobs J]
 
 ``run`` drives one method for R independent runs (checkpointed after every
 step in ``DIR/checkpoints``, ``--resume`` continues), prints a summary table

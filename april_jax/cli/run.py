@@ -13,6 +13,7 @@ import os
 import re
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -98,6 +99,10 @@ def add_parsers(sub) -> None:
     rep_p.add_argument("--devices", type=positive_int("--devices"), default=None,
                        help="host (CPU) devices to split the runs over (default: a count given in "
                             "XLA_FLAGS, else one per CPU core)")
+    rep_p.add_argument("--jobs", type=positive_int("--jobs"), default=None,
+                       help="Fig. 2's and Fig. 3's (setting, method) pairs run at once, in threads "
+                            "(default 2, so one compiles while another runs; 1 with several "
+                            "processes); the numbers do not depend on it")
     studies_mod.add_distributed_arguments(rep_p)
     demo_p.set_defaults(handler=_demo)
     run_p.set_defaults(handler=_distributed(run_p, _run))
@@ -304,15 +309,43 @@ def _reproduce(args) -> int:
         done.append(f"{name} {time.perf_counter() - t0:.0f} s")
         print(f"april reproduce: {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
 
-    t0 = time.perf_counter()
-    studies.fig2(noise, runs=runs, iterations=args.iterations, seed=args.seed,
-                 out=os.path.join(out, "fig2"), resume=args.resume,
-                 preference=args.preference, progress=progress)
-    finish("fig2", {**common, "noise": list(noise), "preference": args.preference}, t0)
-    t0 = time.perf_counter()
-    studies.fig3(runs=runs, iterations=args.iterations, seed=args.seed,
-                 out=os.path.join(out, "fig3"), resume=args.resume, progress=progress)
-    finish("fig3", common, t0)
+    jobs = args.jobs or (2 if jax.process_count() == 1 else 1)
+    if jobs > 1 and jax.process_count() > 1:
+        raise SystemExit(f"april reproduce: --jobs must be 1 with several processes "
+                         f"(--num-processes {jax.process_count()}), got {jobs}")
+    pool = ThreadPoolExecutor(jobs, thread_name_prefix="study") if jobs > 1 else None
+    if pool is not None and progress is None:
+        progress = False  # two progress lines at once would overwrite each other; each pair says when it ends
+
+    def fig2():
+        t0 = time.perf_counter()
+        studies.fig2(noise, runs=runs, iterations=args.iterations, seed=args.seed,
+                     out=os.path.join(out, "fig2"), resume=args.resume,
+                     preference=args.preference, progress=progress, executor=pool)
+        finish("fig2", {**common, "noise": list(noise), "preference": args.preference,
+                        "jobs": jobs}, t0)
+
+    def fig3():
+        t0 = time.perf_counter()
+        studies.fig3(runs=runs, iterations=args.iterations, seed=args.seed,
+                     out=os.path.join(out, "fig3"), resume=args.resume, progress=progress,
+                     executor=pool)
+        finish("fig3", {**common, "jobs": jobs}, t0)
+
+    if pool is None:
+        fig2()
+        fig3()
+    else:
+        with pool, ThreadPoolExecutor(2, thread_name_prefix="figure") as figures:
+            both = [figures.submit(fig2), figures.submit(fig3)]
+            try:
+                for f in both:
+                    f.result()
+            except KeyboardInterrupt:
+                # The running pairs cannot be stopped from here; their checkpoints are written
+                # atomically after each query, so leave now and let --resume go on.
+                print("\napril reproduce: interrupted; rerun with --resume to go on", flush=True)
+                os._exit(130)
     if args.all:
         from april_jax.studies import artificial, robustness
 

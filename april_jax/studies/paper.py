@@ -13,9 +13,12 @@ and ``april reproduce`` are thin command lines over this module.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import os
+import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from typing import Any
 
 import jax
@@ -143,6 +146,37 @@ def run_method(name: str, env: Any, params: Any, setting: str, *, runs: int, poi
     return curve, seconds
 
 
+_PRINT = threading.Lock()
+
+
+def _in_turn(jobs: Sequence[Callable[[], Any]], executor: Executor | None) -> list[Any]:
+    """Every job's result, in order: one after the other, or submitted to ``executor``.
+
+    A study's runs of different (method, setting) pairs are independent
+    programs, so running two at once changes no number; it lets one compile
+    (single-threaded in XLA) while the other runs, or two compile side by side,
+    where in turn one core would wait (``april reproduce --jobs``). Each job
+    prints its own line when it ends.
+    """
+    if executor is None:
+        return [job() for job in jobs]
+    futures = [executor.submit(job) for job in jobs]
+    return [f.result() for f in futures]
+
+
+def _job(text: str, fn: Callable[[], tuple[report.Curve, float]],
+         announce: bool = False) -> Callable[[], report.Curve]:
+    def job():
+        if announce:
+            with _PRINT:
+                print(f"  {text} ...", flush=True)
+        c, sec = fn()
+        with _PRINT:
+            print(f"  {text} in {sec:.1f} s", flush=True)
+        return c
+    return job
+
+
 def add_study_arguments(ap, out: str) -> None:
     """The command-line flags the study scripts share (``benchmarks/paper/fig*.py``)."""
     ap.add_argument("--runs", type=int, default=101)
@@ -218,7 +252,8 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
              "april", "irl", "irl-goal", "cmaes"), resume: bool = False, progress: bool | None = None,
          budget: int = 200, preference: str = "final_sum",
          irl_budget: int | None = IRL_BUDGET,
-         irl_iterations: int | None = IRL_ITERATIONS) -> list[report.Curve]:
+         irl_iterations: int | None = IRL_ITERATIONS,
+         executor: Executor | None = None) -> list[report.Curve]:
     """Fig. 2: cancer treatment at each noise level, every method.
 
     ``preference`` is the emulated expert (``envs.make("cancer",
@@ -226,28 +261,30 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
     ``irl_budget`` the policy-search budget per iteration of ``irl-goal``
     (default :data:`IRL_BUDGET`; ``None``: ``budget``); ``irl_iterations``
     the IRL iterations run (default :data:`IRL_ITERATIONS`, at most
-    ``iterations``; ``None``: ``iterations``).
+    ``iterations``; ``None``: ``iterations``); ``executor``: run the
+    (σ, method) pairs on it, several at once (:func:`_in_turn`; same numbers).
     """
     import envs
 
     env, base = envs.make("cancer", preference=preference)
-    curves, panels = [], []
+    jobs = []
     for s in noise:
         params = dataclasses.replace(base, noise_std=float(s))
-        row = []
         for m in methods:
             points = iterations
             if m.startswith("irl") and irl_iterations is not None:
                 points = min(iterations, irl_iterations)
-            c, sec = run_method(m, env, params, f"{s:g}", runs=runs, points=points,
-                                seed=seed, out=out, resume=resume, progress=progress,
-                                budget=budget, irl_budget=irl_budget)
-            print(f"  cancer σ={s:g} {c.method}: {runs} runs x {points} in {sec:.1f} s")
-            row.append(c)
-        curves += row
-        panels.append((f"cancer, noise σ = {s:g}", row))
-    print(report.summary_table(curves, success_threshold(env), extra="survival"))
-    report.print_health(curves)
+            fn = functools.partial(run_method, m, env, params, f"{s:g}", runs=runs, points=points,
+                                   seed=seed, out=out, resume=resume, progress=progress,
+                                   budget=budget, irl_budget=irl_budget)
+            jobs.append(_job(f"cancer σ={s:g} {LABELS[m]}: {runs} runs x {points}", fn,
+                             announce=executor is not None))
+    curves = _in_turn(jobs, executor)
+    rows = [curves[i * len(methods):(i + 1) * len(methods)] for i in range(len(noise))]
+    panels = [(f"cancer, noise σ = {s:g}", row) for s, row in zip(noise, rows)]
+    with _PRINT:
+        print(report.summary_table(curves, success_threshold(env), extra="survival"))
+        report.print_health(curves)
     _finish(out, "fig2_cancer", curves, panels, "final M + W of the best policy")
     return curves
 
@@ -255,20 +292,20 @@ def fig2(noise: Sequence[float] = NOISE_LEVELS, *, runs: int = 101, iterations: 
 def fig3(*, runs: int = 101, iterations: int = 40, seed: int = 0,
          out: str | None = "results/fig3", methods: Sequence[str] = ("april", "irl", "irl-goal", "cmaes"),
          resume: bool = False, progress: bool | None = None,
-         budget: int = 200) -> list[report.Curve]:
-    """Fig. 3: mountain car, every method."""
+         budget: int = 200, executor: Executor | None = None) -> list[report.Curve]:
+    """Fig. 3: mountain car, every method (``executor`` as in :func:`fig2`)."""
     import envs
 
     env, params = envs.make("mountain_car")
-    curves = []
-    for m in methods:
-        c, sec = run_method(m, env, params, "mountain_car", runs=runs, points=iterations,
-                            seed=seed, out=out, resume=resume, progress=progress,
-                            budget=budget)
-        print(f"  mountain car {c.method}: {runs} runs x {iterations} in {sec:.1f} s")
-        curves.append(c)
-    print(report.summary_table(curves, success_threshold(env)))
-    report.print_health(curves)
+    jobs = [_job(f"mountain car {LABELS[m]}: {runs} runs x {iterations}",
+                 functools.partial(run_method, m, env, params, "mountain_car", runs=runs,
+                                   points=iterations, seed=seed, out=out, resume=resume,
+                                   progress=progress, budget=budget), announce=executor is not None)
+            for m in methods]
+    curves = _in_turn(jobs, executor)
+    with _PRINT:
+        print(report.summary_table(curves, success_threshold(env)))
+        report.print_health(curves)
     _finish(out, "fig3_mountain_car", curves, [("mountain car", curves)],
             "steps to the top of the best policy (1000: never)")
     return curves

@@ -40,3 +40,34 @@ def test_make_method_gives_the_budget_to_irl_goal_only():
     assert strong.config.select == "closest" and irl.config.select == "last"
     with pytest.raises(ValueError, match="method must be one of"):
         studies.make_method("irl-best", env, 10)
+
+
+def test_an_executor_runs_the_pairs_at_once_and_keeps_their_order(monkeypatch):
+    import threading
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    lock, running, most = threading.Lock(), [0], [0]
+
+    def fake_run_method(name, env, params, setting, *, runs, points, **kwargs):
+        with lock:
+            running[0] += 1
+            most[0] = max(most[0], running[0])
+        time.sleep(0.05 if name == "april" else 0.01)  # the first pair ends last
+        with lock:
+            running[0] -= 1
+        value = np.full((runs, points), float(params.noise_std) + len(name))
+        return report.Curve(name, setting, value), 0.0
+
+    monkeypatch.setattr(studies, "run_method", fake_run_method)
+    methods = ("april", "irl", "cmaes")
+    alone = studies.fig2((0.0, 0.1), runs=2, iterations=3, out=None, methods=methods)
+    assert most[0] == 1
+    with ThreadPoolExecutor(2) as pool:
+        both = studies.fig2((0.0, 0.1), runs=2, iterations=3, out=None, methods=methods,
+                            executor=pool)
+    assert most[0] == 2
+    assert [(c.method, c.setting) for c in both] == [(c.method, c.setting) for c in alone] == [
+        (m, s) for s in ("0", "0.1") for m in methods]
+    for a, b in zip(alone, both):
+        np.testing.assert_array_equal(a.value, b.value)
