@@ -1,0 +1,75 @@
+"""The diagnosis study (april_jax.studies.diagnosis): the loop it drives is APRIL's,
+and its counts of wrong promotions and their survival are right."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+from close import assert_close_f32
+from tiny_env import Reach
+
+from april_jax.driver import drive
+from april_jax.methods.experts import NoisyExpert
+from april_jax.studies import diagnosis
+from april_jax.studies import paper as studies
+
+
+@dataclasses.dataclass(frozen=True)
+class ScoredReach(Reach):
+    def score(self, outcome, params):
+        return -outcome.distance
+
+
+ENV = ScoredReach()
+PARAMS = ENV.default_params()
+
+
+def test_it_drives_the_loop_that_drive_drives_and_sees_the_flips():
+    expert = NoisyExpert(ENV, 0.3)
+    d = diagnosis.diagnose(ENV, PARAMS, expert=expert, runs=3, queries=6, seed=1, budget=42)
+    method = studies.make_method("april", ENV, 6, budget=42, expert=expert)
+    res = drive(method, jax.random.key(1), PARAMS, 3, 6, progress=False, devices=1)
+    # Another program (propose, answer and update jitted apart), the same maths.
+    assert_close_f32(d["expected"], res.value)
+    assert d["shown"].shape == d["promoted"].shape == (3, 6)
+    flipped = d["answer_yes"] != d["truth_yes"]
+    assert flipped.any()  # 18 answers at p = 0.3: P(no flip) = 0.7**18 < 0.002
+    # A deterministic env: a policy's evaluation is its demonstration, so a right answer
+    # about the shown pair is right about the policies and every wrong promotion is a flip.
+    assert_close_f32(d["shown"], d["expected"])
+    assert not np.any(d["cause"] == 1)
+    assert np.all((d["cause"] == 2) == d["wrong"]) and np.all(d["wrong"] <= flipped)
+
+
+def test_classify_against_a_plain_loop():
+    rng = np.random.default_rng(0)
+    shape = (4, 9)
+    promoted, answer, truth = (rng.random(shape) < 0.5 for _ in range(3))
+    new, old = rng.normal(size=shape), rng.normal(size=shape)
+    got = diagnosis.classify(promoted, new, old, answer, truth)
+    for r in range(shape[0]):
+        for t in range(shape[1]):
+            wrong = bool(promoted[r, t]) and new[r, t] < old[r, t]
+            assert got["wrong"][r, t] == wrong
+            assert got["missed"][r, t] == (not promoted[r, t] and new[r, t] > old[r, t])
+            assert got["cause"][r, t] == (0 if not wrong else 2 if answer[r, t] != truth[r, t] else 1)
+
+
+def test_survival_counts_a_reign_to_the_next_promotion_or_the_end():
+    promoted = np.array([[1, 0, 0, 1, 0, 1, 0],
+                         [0, 1, 0, 0, 0, 0, 0]], bool)
+    wrong = np.array([[1, 0, 0, 0, 0, 1, 0],
+                      [0, 1, 0, 0, 0, 0, 0]], bool)
+    length, censored = diagnosis.survival(promoted, wrong)
+    assert length.tolist() == [3, 2, 6]  # queries 1-3; 6-7 (to the end); 2-7
+    assert censored.tolist() == [False, True, True]
+
+
+def test_a_bad_setting_is_named():
+    with pytest.raises(ValueError, match="starts with cancer"):
+        diagnosis._parse_setting("reach 0.1")
+    with pytest.raises(ValueError, match="no dynamics noise"):
+        diagnosis._parse_setting("mountain_car 0.1")
+    with pytest.raises(ValueError, match="needs score"):
+        diagnosis.diagnose(Reach(), PARAMS, runs=1, queries=1)
