@@ -22,6 +22,7 @@ the device count), each device running its runs' whole iteration on its own.
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import os
 import sys
@@ -58,7 +59,11 @@ def _traced_step(method, state, params):
 _step_jit = jax.jit(_traced_step, static_argnums=0)
 
 
+@functools.lru_cache(maxsize=64)
 def _sharded_step(method, mesh):
+    """The step split over ``mesh``'s run axis, one jitted function per (method, mesh): a
+    later drive of an equal method (another noise level of a study, whose params are an
+    argument) reuses its trace and its compiled program instead of tracing again."""
     from jax.sharding import PartitionSpec as P
 
     def body(state, params):

@@ -313,6 +313,17 @@ assert_close_f32(two.value, one.value[:3])
 np.testing.assert_array_equal(one.state.archive.ranking.best[:3], two.state.archive.ranking.best)
 np.testing.assert_array_equal(one.state.archive.ranking.winner[:3], two.state.archive.ranking.winner)
 assert two.value.shape == (3, 4) and two.state.archive.ranking.count.shape == (3,)
+# A second drive of an equal method on the same devices (another study's noise level,
+# another seed) reuses the first one's trace and program: nothing traced again.
+# (april_jax.run's method is equal to these: its two drives above traced it once per path.)
+from april_jax import driver
+method = april_jax.APRILMethod(Reach(), april_jax.MLPPolicy.for_env(Reach()), 4, cfg)
+before = driver.trace_count(method)
+assert before == 2, before
+driver.drive(method, jax.random.key(1), Reach().default_params(), 3, 4, progress=False, devices=2)
+again = april_jax.APRILMethod(Reach(), april_jax.MLPPolicy.for_env(Reach()), 4, cfg)
+driver.drive(again, jax.random.key(2), Reach().default_params(), 3, 4, progress=False, devices=2)
+assert driver.trace_count(again) == before, driver.trace_count(again)
 print("ok", one.value[:, -1])
 """
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
