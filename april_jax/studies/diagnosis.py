@@ -51,7 +51,8 @@ from april_jax.core.keys import streams
 from april_jax.core.rollout import rollout_jit
 from april_jax.methods.experts import YES, EmulatedExpert, answer_code
 
-__all__ = ["SETTINGS", "diagnose", "classify", "survival", "summary_table", "main"]
+__all__ = ["SETTINGS", "COLUMNS", "diagnose", "classify", "survival", "summary_table", "read",
+           "tables", "main"]
 
 SETTINGS = ("cancer 0", "cancer 0.05", "cancer 0.1", "cancer 0.2", "cancer flip=0.1",
             "mountain_car", "mountain_car flip=0.1", "mountain_car flip=0.2")
@@ -256,11 +257,54 @@ def summary_table(d: dict[str, np.ndarray], at: Sequence[int]) -> str:
     return "\n".join(lines)
 
 
+COLUMNS = ("shown", "expected", "new_score", "old_score", "answer_yes", "truth_yes",
+           "promoted", "wrong", "missed", "cause")
+"""The columns of ``diagnosis.csv`` after ``setting,run,iteration`` (see :func:`diagnose`)."""
+
+_FLOATS = ("shown", "expected", "new_score", "old_score")
+
+
+def read(folder: str) -> dict[str, dict[str, np.ndarray]]:
+    """``FOLDER/diagnosis.csv`` back as ``{setting: {column: (R, T) array}}`` (no pickle)."""
+    import csv
+
+    with open(os.path.join(folder, "diagnosis.csv"), encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    out: dict[str, dict[str, np.ndarray]] = {}
+    for setting in dict.fromkeys(r["setting"] for r in rows):
+        mine = [r for r in rows if r["setting"] == setting]
+        runs = 1 + max(int(r["run"]) for r in mine)
+        queries = max(int(r["iteration"]) for r in mine)
+        d = {c: np.zeros((runs, queries), float if c in _FLOATS else np.int8) for c in COLUMNS}
+        for r in mine:
+            for c in COLUMNS:
+                d[c][int(r["run"]), int(r["iteration"]) - 1] = float(r[c]) if c in _FLOATS else int(r[c])
+        for c in ("answer_yes", "truth_yes", "promoted", "wrong", "missed"):
+            d[c] = d[c].astype(bool)
+        out[setting] = d
+    return out
+
+
+def tables(folder: str, settings: Sequence[str] | None = None,
+           at: Sequence[int] | None = None) -> str:
+    """The summary tables of ``folder``'s settings (all, or ``settings``), each under its name."""
+    results = read(folder)
+    names = list(settings) if settings else list(results)
+    missing = [n for n in names if n not in results]
+    if missing:
+        raise ValueError(f"diagnosis: settings {missing} not in {folder} (it has {list(results)})")
+    parts = []
+    for n in names:
+        d = results[n]
+        marks = [q for q in (at or (5, 10, 20, 40)) if q <= d["shown"].shape[1]]
+        parts.append(f"**{n}** ({d['shown'].shape[0]} runs)\n\n{summary_table(d, marks)}")
+    return "\n\n".join(parts)
+
+
 def _write(path: str, results: dict[str, dict[str, np.ndarray]]) -> None:
     from april_jax.studies.report import write_text_atomic
 
-    cols = ["shown", "expected", "new_score", "old_score", "answer_yes", "truth_yes",
-            "promoted", "wrong", "missed", "cause"]
+    cols = COLUMNS
     out = ["setting,run,iteration," + ",".join(cols)]
     for setting, d in results.items():
         runs, queries = d["shown"].shape
@@ -297,6 +341,7 @@ def main(argv=None) -> int:
     use_compile_cache()
     os.makedirs(args.out, exist_ok=True)
     results = {}
+    t_all = time.perf_counter()
     for text, env, params, expert in parsed:
         t0 = time.perf_counter()
         results[text] = diagnose(env, params, expert=expert, runs=args.runs,
@@ -304,5 +349,10 @@ def main(argv=None) -> int:
         print(f"\n## {text} ({args.runs} runs, {time.perf_counter() - t0:.0f} s)\n")
         print(summary_table(results[text], at), flush=True)
         _write(os.path.join(args.out, "diagnosis.csv"), results)
+    from april_jax.studies import stamp
+
+    stamp.write(args.out, "diagnosis", {"runs": args.runs, "iterations": args.iterations,
+                                        "seed": args.seed, "budget": args.budget,
+                                        "settings": list(results)}, time.perf_counter() - t_all)
     print(f"\nwrote {os.path.join(args.out, 'diagnosis.csv')}")
     return 0

@@ -386,6 +386,9 @@ def _block_table(a: argparse.Namespace, root: str) -> str:
     path = os.path.join(root, a.results)
     if a.rules is not None:
         table = rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
+    elif os.path.basename(path) == "diagnosis.csv":  # april_jax.studies.diagnosis
+        from april_jax.studies import diagnosis
+        table = diagnosis.tables(os.path.dirname(path), a.settings, a.queries)
     elif _is_fig1(path):
         table = fig1_claims_table(load_fig1(path)) if a.claims else fig1_summary_table(
             load_fig1(path), a.queries)

@@ -73,3 +73,29 @@ def test_a_bad_setting_is_named():
         diagnosis._parse_setting("mountain_car 0.1")
     with pytest.raises(ValueError, match="needs score"):
         diagnosis.diagnose(Reach(), PARAMS, runs=1, queries=1)
+
+
+def test_its_csv_reads_back_and_renders_as_a_generated_block(tmp_path):
+    from april_jax.studies import tables
+
+    rng = np.random.default_rng(1)
+    d = {c: rng.normal(size=(3, 5)) for c in ("shown", "expected", "new_score", "old_score")}
+    for c in ("answer_yes", "truth_yes", "promoted"):
+        d[c] = rng.random((3, 5)) < 0.5
+    d.update(diagnosis.classify(d["promoted"], d["new_score"], d["old_score"], d["answer_yes"],
+                                d["truth_yes"]))
+    folder = tmp_path / "results" / "diagnosis"
+    folder.mkdir(parents=True)
+    diagnosis._write(str(folder / "diagnosis.csv"), {"cancer 0.1": d})
+    back = diagnosis.read(str(folder))["cancer 0.1"]
+    for c in diagnosis.COLUMNS:
+        np.testing.assert_allclose(back[c], d[c], rtol=1e-5)  # written with 6 significant digits
+    page = tmp_path / "page.md"
+    page.write_text('<!-- begin: diag | results/diagnosis/diagnosis.csv --settings "cancer 0.1" '
+                    '--queries 2 5 -->\n<!-- end: diag -->\n')
+    res = tables.update(str(page), root=str(tmp_path))
+    assert res.changed == ["diag"] and res.missing == []
+    text = page.read_text()
+    assert "**cancer 0.1** (3 runs)" in text and "| 5 |" in text and "| 2 |" in text
+    promotions = d["promoted"][:, :5].sum(axis=1).mean()
+    assert f"| {promotions:.2f} |" in text
