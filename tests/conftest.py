@@ -13,6 +13,10 @@ _cache = os.environ.get(
     "APRIL_JAX_CACHE", os.path.join(os.path.dirname(__file__), "..", ".jax_cache")
 )
 jax.config.update("jax_compilation_cache_dir", os.path.abspath(_cache))
+# The CLI's subprocesses read the same folder (april_jax.use_compile_cache reads
+# APRIL_JAX_CACHE): a program compiled in-process or by an earlier subprocess is
+# not compiled again, and the suite writes nothing under ~/.cache.
+os.environ.setdefault("APRIL_JAX_CACHE", os.path.abspath(_cache))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 

@@ -354,7 +354,9 @@ def _cli(args, stdin="", timeout=300):
 
 def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
     log = str(tmp_path / "mc.jsonl")
-    r = _cli(MC + ["--log", log, "--iterations", "3"], stdin="y\nwhat\nn\n")
+    # Sized for 4 answers from the start, so the resumed process runs the programs this
+    # one compiled (the compile cache); the archive's growth on resume is the tie part's.
+    r = _cli(MC + ["--log", log, "--iterations", "4"], stdin="y\nwhat\nn\n")
     assert r.returncode == 0, r.stderr
     assert "end of input: 2 answers saved" in r.stdout and "Traceback" not in r.stderr
     assert "'what' is not an answer" in r.stdout
@@ -391,6 +393,7 @@ def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
     r = _cli(MC + ["--log", tie, "--iterations", "2"], stdin="y\n")
     assert r.returncode == 0, r.stderr
     assert "(resuming)" in r.stdout and "session complete: 2 answers" in r.stdout
+    assert "the archive grows from 1 to 2 answers" in r.stdout + r.stderr
     assert [x["answer"] for x in _records(tie)[1:]] == ["e", "y"]
 
 
