@@ -239,11 +239,15 @@ def summary_table(d: dict[str, np.ndarray], at: Sequence[int]) -> str:
     for q in at:
         t = q - 1
         gap = d["expected"][:, t] - d["shown"][:, t]
+        # A deterministic env's evaluation repeats the demonstration: its mean differs from it
+        # by float32 rounding only (a few ulps), which is no gap.
+        scale = np.maximum(np.abs(d["expected"][:, t]), 1.0)
+        gap = np.where(np.abs(gap) <= 64 * np.finfo(np.float32).eps * scale, 0.0, gap)
         upto = slice(0, q)
         per_run = lambda x: np.sum(x[:, upto], axis=1).mean()  # noqa: E731
         lines.append(
             f"| {q} | {d['shown'][:, t].mean():.4g} | {d['expected'][:, t].mean():.4g} "
-            f"| {gap.mean():.4g} ± {gap.std(ddof=1) / np.sqrt(runs) if runs > 1 else 0:.2g} "
+            f"| {gap.mean():.3g} ± {gap.std(ddof=1) / np.sqrt(runs) if runs > 1 else 0:.2g} "
             f"| {int(np.sum(gap > 0))}/{runs} | {per_run(d['promoted']):.2f} "
             f"| {per_run(d['cause'] == 1):.2f} | {per_run(d['cause'] == 2):.2f} "
             f"| {per_run(d['missed']):.2f} |")

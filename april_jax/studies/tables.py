@@ -374,10 +374,11 @@ def provenance(folder: str, shown: str) -> str:
       shown: the folder as the page names it (relative to the repository root).
     """
     st = stamps.read(folder)
+    where = shown if shown.endswith((".csv", ".csv.gz")) else f"{shown}/"  # a file, or a folder
     if st is None or not st.get("commit"):
-        return f"<sub>Generated from `{shown}/` (no stamp.json: commit unknown).</sub>"
+        return f"<sub>Generated from `{where}` (no stamp.json: commit unknown).</sub>"
     dirty = " with local changes" if st.get("dirty") else ""
-    return (f"<sub>Generated from `{shown}/`: results of commit `{st['commit'][:10]}`{dirty}, "
+    return (f"<sub>Generated from `{where}`: results of commit `{st['commit'][:10]}`{dirty}, "
             f"{st.get('devices', '?')} {st.get('platform', '')} device(s), "
             f"{st.get('date', '?')[:10]}.</sub>")
 
