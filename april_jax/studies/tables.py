@@ -216,16 +216,22 @@ def _fig1_order(fig1: Fig1):
     return dims, methods
 
 
-def fig1_summary_table(fig1: Fig1, marks: Sequence[int] | None = None) -> str:
+def fig1_summary_table(fig1: Fig1, marks: Sequence[int] | None = None,
+                       dims: Sequence[str] | None = None,
+                       methods: Sequence[str] | None = None) -> str:
     """Mean ± standard error of the rescaled value after n comparisons, per
-    dimension and method, and each part's time when ``timing.json`` has it."""
-    dims, methods = _fig1_order(fig1)
+    dimension and method (all, or ``dims`` and ``methods``: a headline, without
+    the time column), and each part's time when ``timing.json`` has it."""
+    every_dim, every_method = _fig1_order(fig1)
+    headline = dims is not None or methods is not None
+    dims = [d for d in every_dim if dims is None or str(d) in dims]
+    methods = [m for m in every_method if methods is None or m in methods]
     its = min(v.shape[1] for v in fig1.rescaled.values())
     marks = list(marks) if marks else sorted({m for m in (5, 10, 20, 50, 100) if m <= its} | {its})
     bad = [n for n in marks if not 1 <= n <= its]
     if bad:
         raise ValueError(f"tables: comparisons {bad} outside 1..{its}")
-    timed = fig1.seconds is not None
+    timed = fig1.seconds is not None and not headline
     lines = ["| d | method | " + " | ".join(f"n={n}" for n in marks) + (" | time (s) |" if timed else " |"),
              "|---|---|" + "---:|" * len(marks) + ("---:|" if timed else "")]
     for d in dims:
@@ -392,7 +398,7 @@ def _block_table(a: argparse.Namespace, root: str) -> str:
         table = diagnosis.tables(os.path.dirname(path), a.settings, a.queries)
     elif _is_fig1(path):
         table = fig1_claims_table(load_fig1(path)) if a.claims else fig1_summary_table(
-            load_fig1(path), a.queries)
+            load_fig1(path), a.queries, a.settings, a.methods)
     else:
         table = markdown(load(path), settings=a.settings, methods=a.methods, queries=a.queries)
     folder = path if os.path.isdir(path) else os.path.dirname(path)
