@@ -101,8 +101,9 @@ def add_parsers(sub) -> None:
                             "XLA_FLAGS, else one per CPU core)")
     rep_p.add_argument("--jobs", type=positive_int("--jobs"), default=None,
                        help="Fig. 2's and Fig. 3's (setting, method) pairs run at once, in threads "
-                            "(default 2, so one compiles while another runs; 1 with several "
-                            "processes); the numbers do not depend on it")
+                            "(default 1; must be 1 with several processes); the numbers do not "
+                            "depend on it (docs/benchmarks.md: 2 did not shorten the quick run "
+                            "on a 2-core CPU)")
     studies_mod.add_distributed_arguments(rep_p)
     demo_p.set_defaults(handler=_demo)
     run_p.set_defaults(handler=_distributed(run_p, _run))
@@ -309,7 +310,7 @@ def _reproduce(args) -> int:
         done.append(f"{name} {time.perf_counter() - t0:.0f} s")
         print(f"april reproduce: {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
 
-    jobs = args.jobs or (2 if jax.process_count() == 1 else 1)
+    jobs = args.jobs or 1
     if jobs > 1 and jax.process_count() > 1:
         raise SystemExit(f"april reproduce: --jobs must be 1 with several processes "
                          f"(--num-processes {jax.process_count()}), got {jobs}")
