@@ -422,6 +422,10 @@ def test_fig1_blocks_and_bad_files(tmp_path):
     text = page.read_text(encoding="utf-8")
     assert "| d | method | n=5 | n=12 | time (s) |" in text and "AEUS − Random n=12" in text
     assert tables.update(str(page), check=True, root=str(tmp_path)).changed == []
+    # A headline: some dimensions and methods, in the study's order, without the time column.
+    head, body = _fig1_rows(tables.fig1_summary_table(tables.load_fig1(str(tmp_path / "fig1")),
+                                                      [5], dims=["7"], methods=["Random", "AEUS"]))
+    assert head == ["d", "method", "n=5"] and [c[:2] for c in body] == [["7", "AEUS"], ["7", "Random"]]
     with open(tmp_path / "fig1" / "results.csv", "a") as f:
         f.write("AEUS,3,0,1,0.5,0.5\n")  # a duplicate row
     with pytest.raises(ValueError, match="appears twice"):
