@@ -83,3 +83,12 @@ class Reach(Environment):
 
     def success(self, outcome):
         return outcome.distance < 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class ScoredReach(Reach):
+    """Reach with a trajectory score (the env contract's optional ``score``): minus the
+    distance to the target."""
+
+    def score(self, outcome, params):
+        return -outcome.distance

@@ -15,22 +15,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from close import assert_close_f32
-from tiny_env import Reach, ReachOutcome
+from tiny_env import Reach, ReachOutcome, ScoredReach
 
 import april_jax
 from april_jax.core.es import ESConfig
 from april_jax.methods import experts as teachers
 from april_jax.methods.experts import EQUAL, NO, SKIP, YES, BoltzmannExpert, EmulatedExpert, NoisyExpert
 from april_jax.methods.loop import APRILConfig
-
-
-@dataclasses.dataclass(frozen=True)
-class ScoredReach(Reach):
-    """Reach with a trajectory score: minus the distance to the target."""
-
-    def score(self, outcome, params):
-        return -outcome.distance
-
 
 ENV = ScoredReach()
 PARAMS = ENV.default_params()

@@ -1,25 +1,17 @@
 """The diagnosis study (april_jax.studies.diagnosis): the loop it drives is APRIL's,
 and its counts of wrong promotions and their survival are right."""
 
-import dataclasses
 
 import jax
 import numpy as np
 import pytest
 from close import assert_close_f32
-from tiny_env import Reach
+from tiny_env import Reach, ScoredReach
 
 from april_jax.driver import drive
 from april_jax.methods.experts import NoisyExpert
 from april_jax.studies import diagnosis
 from april_jax.studies import paper as studies
-
-
-@dataclasses.dataclass(frozen=True)
-class ScoredReach(Reach):
-    def score(self, outcome, params):
-        return -outcome.distance
-
 
 ENV = ScoredReach()
 PARAMS = ENV.default_params()
