@@ -11,7 +11,9 @@ for bit (docs/design.md §1). Three derivations, each the only one of its kind:
   demonstration, the evaluations of the run, and the key of query 1;
 * :func:`streams` — one query, from the run's key at that query: the
   self-training, the demonstration, the emulated expert, Thompson's
-  posterior draw, and the run's key at the next query.
+  posterior draw, the rollouts that score the archived policies
+  (``best="expected"``), the expert's repeated answers
+  (``promotion="evidence"``), and the run's key at the next query.
 """
 
 from __future__ import annotations
@@ -68,8 +70,15 @@ class Streams(NamedTuple):
         Boltzmann teacher's draw).
       draw: Thompson sampling's posterior draw, fixed for the whole search
         (``criterion="thompson"``).
+      score: the rollouts of every archived policy whose mean behaviour is
+        scored (``APRILConfig.best="expected"``; one key for all the policies
+        of a query: common random numbers).
+      reask: the emulated expert's answers when a pair is asked again
+        (``APRILConfig.promotion="evidence"``; split once per repeated answer).
 
-    The five are ``split(key, 5)``: no consumer derives its key from another's.
+    The seven are ``split(key, 7)``: no consumer derives its key from another's.
+    The first five equal ``split(key, 5)`` (the scheme before the last two
+    streams existed), so adding them moved no earlier result.
     With JAX's partitionable threefry ``split(k, n)[i]`` is ``fold_in(k, i)``
     whatever ``n`` is, so keys taken by ``fold_in`` beside a ``split`` of the
     same parent collide (an earlier scheme's expert key was the search's);
@@ -81,6 +90,8 @@ class Streams(NamedTuple):
     demo: jax.Array
     expert: jax.Array
     draw: jax.Array
+    score: jax.Array
+    reask: jax.Array
 
 
 def streams(key: jax.Array) -> Streams:
@@ -90,7 +101,8 @@ def streams(key: jax.Array) -> Streams:
       key: one run's key (a scalar key; ``vmap`` it over runs).
 
     Returns:
-      :class:`Streams`: ``next, es, demo, expert, draw = split(key, 5)``.
+      :class:`Streams`: ``next, es, demo, expert, draw, score, reask = split(key, 7)``.
     """
-    nxt, es, demo, expert, draw = jax.random.split(key, 5)
-    return Streams(next=nxt, es=es, demo=demo, expert=expert, draw=draw)
+    nxt, es, demo, expert, draw, score, reask = jax.random.split(key, 7)
+    return Streams(next=nxt, es=es, demo=demo, expert=expert, draw=draw, score=score,
+                   reask=reask)

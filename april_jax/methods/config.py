@@ -15,7 +15,7 @@ from april_jax.core.clusters import DEFAULT_CAPACITY, DEFAULT_EPS
 from april_jax.core.es import ESConfig
 from april_jax.ranking import ranksvm
 
-__all__ = ["APRILConfig", "BEST_RULES", "CRITERIA", "EQUAL_RULES"]
+__all__ = ["APRILConfig", "BEST_RULES", "CRITERIA", "EQUAL_RULES", "PROMOTION_RULES"]
 
 CRITERIA = ("aeus", "eubo", "thompson", "utility")
 """Self-training criteria: AEUS (the paper), EUBO or Thompson sampling on a Laplace
@@ -26,9 +26,16 @@ EQUAL_RULES = ("skip", "tie")
 skip (the default), or a tie, both orders as RankSVM constraints."""
 
 
-BEST_RULES = ("last_winner", "utility")
+BEST_RULES = ("last_winner", "utility", "expected")
 """Which demonstration is the best (``APRILConfig.best``): the last one the expert
-preferred (the paper, docs/design.md §1), or the archived one of highest learned utility."""
+preferred (the paper, docs/design.md §1), the archived one of highest learned utility,
+or the archived policy of highest learned utility of its *mean* behaviour over fresh
+rollouts (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
+
+PROMOTION_RULES = ("answer", "evidence")
+"""When a "yes" makes the new demonstration the best (``APRILConfig.promotion``): at
+once (the paper), or once the answers on the pair make it probable under an inferred
+flip rate (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
 
 
 # --------------------------------------------------------------------------
@@ -108,6 +115,23 @@ class APRILConfig:
         hinges together are flat while ``|⟨w, u_new − u_best⟩| ≤ 1`` and push
         the utility difference back inside that band; the archive gets room
         for two constraints per query). A skip (:data:`~april_jax.methods.experts.SKIP`) never adds anything.
+      best_rollouts: with ``best="expected"``, the rollouts of each archived
+        policy whose mean behaviour vector is scored; None = ``num_trajectories``
+        (11 on a stochastic env, 1 on a deterministic one).
+      promotion: ``"answer"`` (the paper: one "yes" promotes the new
+        demonstration) or ``"evidence"``: a "yes" is asked again, on the same
+        pair, until the answers make ``P(new ≻ best | answers) ≥ 1 −
+        promotion_alpha`` (promoted, the constraint ``u_new ≻ u_best``) or
+        ``< 1/2`` (not promoted, ``u_best ≻ u_new``), at most ``max_asks``
+        answers (undecided: nothing archived, like a skip). The flip rate ε of
+        that posterior is inferred from the run's own re-asked pairs (a grid
+        posterior, uniform prior on (0, 1/2)), never set per env. A "no" is
+        taken at once. Every answer counts: the step's ``Performance.extras``
+        carry ``answers``, the run's answers so far. Needs an expert the loop
+        can ask again (the batched ``step``; :meth:`APRILMethod.update` takes
+        the answers as an (R, max_asks) array).
+      promotion_alpha: the evidence rule's α, in (0, 1/2) (0.1).
+      max_asks: the evidence rule's most answers per query, an integer >= 2 (3).
       optimizer: ``"es"`` (the (1+λ)-ES of ``es``, docs/design.md §4) or
         ``"cmaes"`` (the ablation of docs/design.md §4: CMA-ES with its default
         λ and σ0 = ``es.sigma0``, started at the best demonstration's θ,
@@ -144,6 +168,10 @@ class APRILConfig:
     optimizer: str = "es"
     best: str = "last_winner"
     equal: str = "skip"
+    best_rollouts: int | None = None
+    promotion: str = "answer"
+    promotion_alpha: float = 0.1
+    max_asks: int = 3
 
     def __post_init__(self):
         where = "APRILConfig"
@@ -159,10 +187,14 @@ class APRILConfig:
         _int("private_capacity", self.private_capacity, 1, where, allow_none=True)
         _int("eval_rollouts", self.eval_rollouts, 1, where, allow_none=True)
         _int("aeus_chunk", self.aeus_chunk, 1, where)
+        _int("best_rollouts", self.best_rollouts, 1, where, allow_none=True)
+        _int("max_asks", self.max_asks, 2, where)
+        check_real("promotion_alpha", self.promotion_alpha, where, low=0.0, high=0.5,
+                   low_open=True, high_open=True)
         for name in ("aeus_dedup", "terminal_cluster", "common_random_numbers"):
             check_bool(name, getattr(self, name), where)
         for name, choices in (("criterion", CRITERIA), ("best", BEST_RULES),
-                              ("equal", EQUAL_RULES), ("optimizer", ("es", "cmaes")),
+                              ("equal", EQUAL_RULES), ("promotion", PROMOTION_RULES), ("optimizer", ("es", "cmaes")),
                               ("aeus_runs", ("map", "vmap")), ("aeus_method", ("chunked", "queue")),
                               ("aeus_warm", ranksvm.WARM_STARTS)):
             check_choice(name, getattr(self, name), choices, where)

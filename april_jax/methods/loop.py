@@ -49,9 +49,17 @@ from april_jax.core.es import one_plus_lambda_batch
 from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import check_env, rollout_jit
-from april_jax.methods import selftraining
-from april_jax.methods.config import BEST_RULES, CRITERIA, EQUAL_RULES, APRILConfig
-from april_jax.methods.experts import EQUAL, SKIP, YES, EmulatedExpert, answer_code, check_answers, check_expert
+from april_jax.methods import evidence, selftraining
+from april_jax.methods.config import BEST_RULES, CRITERIA, EQUAL_RULES, PROMOTION_RULES, APRILConfig
+from april_jax.methods.experts import (
+    EQUAL,
+    SKIP,
+    YES,
+    EmulatedExpert,
+    answer_code,
+    check_answers,
+    check_expert,
+)
 from april_jax.methods.selftraining import nonfinite_count
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
@@ -64,6 +72,7 @@ __all__ = [
     "BEST_RULES",
     "CRITERIA",
     "EQUAL_RULES",
+    "PROMOTION_RULES",
 ]
 
 @pytree_dataclass
@@ -85,6 +94,11 @@ class APRILState:
       unconverged: RankSVM solves of AEUS that hit their cap, summed.
       nonfinite: trajectories (self-training candidates' and demonstrations')
         with a non-finite sensorimotor value on a valid step, summed.
+      answers: () per run, the expert's answers so far (the queries, unless
+        ``promotion="evidence"`` asked a pair again).
+      flip_loglik: (G,) per run, the log-likelihood of each flip rate of
+        :data:`april_jax.methods.evidence.FLIP_GRID` given the run's re-asked pairs (``promotion="evidence"``;
+        zeros otherwise).
     """
 
     archive: archive_lib.Archive
@@ -97,6 +111,8 @@ class APRILState:
     sigma: jax.Array
     unconverged: jax.Array
     nonfinite: jax.Array
+    answers: jax.Array
+    flip_loglik: jax.Array
 
 
 class Proposal(NamedTuple):
@@ -194,6 +210,17 @@ class APRILMethod:
         return k if k is not None else (11 if self.env.stochastic else 1)
 
     @property
+    def best_rollouts(self) -> int:
+        """The rollouts per archived policy of ``best="expected"``."""
+        k = self.config.best_rollouts
+        return k if k is not None else self.num_trajectories
+
+    @property
+    def asks(self) -> int:
+        """The most answers one query takes: ``max_asks`` under ``promotion="evidence"``, else 1."""
+        return self.config.max_asks if self.config.promotion == "evidence" else 1
+
+    @property
     def eval_rollouts(self) -> int:
         n = self.config.eval_rollouts
         return n if n is not None else default_eval_rollouts(self.env)
@@ -248,7 +275,8 @@ class APRILMethod:
             archive=arch, best_outcome=outcome, outcomes=outcomes, key=k_run, eval_key=k_eval,
             queries=jnp.int32(0), fitness=jnp.float32(0.0),
             sigma=jnp.zeros((chains,), jnp.float32), unconverged=jnp.int32(0),
-            nonfinite=nonfinite_count(sm, valid))
+            nonfinite=nonfinite_count(sm, valid), answers=jnp.int32(0),
+            flip_loglik=jnp.zeros(evidence.FLIP_GRID.shape, jnp.float32))
 
     def fitness(self, arch, params, draw_keys=None):
         """The batched self-training criterion of ``config.criterion``
@@ -319,9 +347,43 @@ class APRILMethod:
                         unconverged=es.aux[:, 0], chain=es.chain, key=key,
                         nonfinite=es.aux[:, 1] + jax.vmap(nonfinite_count)(sm, valid))
 
+    def expected_scores(self, arch, params, key):
+        """The learned utility of each archived policy's mean behaviour (one run).
+
+        Every archived θ is rolled out ``best_rollouts`` times with the same
+        keys (common random numbers: the policies meet the same noise), its
+        trajectories placed among the archive's clusters as a self-training
+        candidate's are, and ``⟨w, ū⟩`` taken with the archive's RankSVM
+        solution ``w`` (:func:`april_jax.ranking.archive.weights`) and ``ū``
+        the mean of the trajectories' behaviour vectors (``best="expected"``,
+        docs/design.md §1 "Remedies for a noisy world").
+
+        Args:
+          arch: one run's archive.
+          params: the env's params.
+          key: the query's ``score`` stream (:func:`april_jax.core.keys.streams`).
+
+        Returns:
+          (N,) scores, one per archive row (rows ``≥`` the count are scored
+          too, from θ = 0; :func:`~april_jax.ranking.archive.scored_best` masks them).
+        """
+        traj = rollout_jit(self.env, self.policy, arch.theta, key, params, self.best_rollouts,
+                           True, None)
+        beh = self._behaviour(arch.clusters, traj.sensorimotor, traj.valid, params, batched=True)
+        u = beh.u
+        if self.config.terminal_cluster:
+            u = archive_lib.with_terminal(u, beh.n_valid, self.env.horizon(params),
+                                          self.config.cluster_capacity)
+        w = archive_lib.weights(arch.ranking)
+        return jnp.mean(u[..., :arch.ranking.dim] @ w, axis=-1)
+
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive
-        code = answer_code(answer)
+        if self.config.promotion == "evidence":
+            code, asked, flip_loglik = evidence.decide(answer_code(answer), state.flip_loglik,
+                                                       self.config.promotion_alpha)
+        else:
+            code, asked, flip_loglik = answer_code(answer), jnp.int32(1), state.flip_loglik
         tie = self.config.equal == "tie"
         new_arch = archive_lib.demonstrate(arch, proposal.theta, proposal.behaviour,
                                            code == YES, self.config.C, self.config.solver,
@@ -335,9 +397,13 @@ class APRILMethod:
         room = ~arch.ranking.full & ~ignored
         outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
                                 state.outcomes, proposal.outcome)
-        if self.config.best == "utility":
-            ranking = dataclasses.replace(new_arch.ranking,
-                                          best=archive_lib.utility_best(new_arch.ranking))
+        if self.config.best in ("utility", "expected"):
+            if self.config.best == "utility":
+                best = archive_lib.utility_best(new_arch.ranking)
+            else:
+                score = self.expected_scores(new_arch, params, keys_lib.streams(state.key).score)
+                best = archive_lib.scored_best(new_arch.ranking, score)
+            ranking = dataclasses.replace(new_arch.ranking, best=best)
             new_arch = dataclasses.replace(new_arch, ranking=ranking)
         became_best = new_arch.ranking.best != arch.ranking.best
         b = jnp.maximum(new_arch.ranking.best, 0)
@@ -347,10 +413,15 @@ class APRILMethod:
             state, archive=new_arch, best_outcome=best_outcome, outcomes=outcomes, key=proposal.key,
             queries=state.queries + 1, fitness=proposal.fitness, sigma=proposal.sigma,
             unconverged=state.unconverged + proposal.unconverged,
-            nonfinite=state.nonfinite + proposal.nonfinite)
+            nonfinite=state.nonfinite + proposal.nonfinite, answers=state.answers + asked,
+            flip_loglik=flip_loglik)
         perf = evaluate(self.env, self.policy, new_arch.best_theta[None, :], state.eval_key,
                         params, self.eval_rollouts)
-        return new, jax.tree.map(lambda x: x[0], perf)
+        perf = jax.tree.map(lambda x: x[0], perf)
+        if self.config.promotion == "evidence":
+            perf = perf._replace(extras={**perf.extras,
+                                         "answers": new.answers.astype(jnp.float32)})
+        return new, perf
 
 
     def health(self, state: APRILState) -> dict:
@@ -426,9 +497,28 @@ class APRILMethod:
     def step(self, state: APRILState, params) -> tuple[APRILState, Performance]:
         """One query of every run → (state, Performance with fields (R, 1))."""
         proposal = self._propose_batch(state, params)
-        k_expert = jax.vmap(keys_lib.streams)(state.key).expert
-        answer = jax.vmap(self.expert)(k_expert, proposal.outcome, state.best_outcome)
-        return self.update(state, proposal, answer_code(answer), params)
+        return self.update(state, proposal, self.ask(state, proposal), params)
+
+    def ask(self, state: APRILState, proposal: Proposal) -> jax.Array:
+        """The jittable expert's answer codes to every run's query (jittable).
+
+        Returns:
+          (R,) int32 codes; under ``promotion="evidence"`` (R, ``max_asks``):
+          the first answer (the query's ``expert`` stream) and the answers the
+          expert gives when the same pair is asked again (one ``reask`` key
+          each; :meth:`update` uses as many as the rule needs and counts them).
+        """
+        s = jax.vmap(keys_lib.streams)(state.key)
+        first = answer_code(jax.vmap(self.expert)(s.expert, proposal.outcome, state.best_outcome))
+        if self.asks == 1:
+            return first
+
+        def again(key, new, best):
+            ks = jax.random.split(key, self.asks - 1)
+            return jax.vmap(lambda k: answer_code(self.expert(k, new, best)))(ks)
+
+        more = jax.vmap(again)(s.reask, proposal.outcome, state.best_outcome)
+        return jnp.concatenate([first[:, None], more], axis=1)
 
     def propose(self, state: APRILState, params) -> Proposal:
         """Steps 1–2 for every run (for an expert outside jit)."""
@@ -438,14 +528,28 @@ class APRILMethod:
                params) -> tuple[APRILState, Performance]:
         """Steps 3–4 given the expert's (R,) answers: bools (``True``: the new
         demonstration is better) or int32 codes (``YES``, ``NO``, ``EQUAL``,
-        ``SKIP`` of :mod:`april_jax.methods.experts`).
+        ``SKIP`` of :mod:`april_jax.methods.experts`). Under
+        ``promotion="evidence"`` also (R, A): each run's answers when its pair
+        is asked A ≤ ``max_asks`` times (:meth:`ask`); the rule uses as many as
+        it needs, and with one answer an undecided "yes" archives nothing.
 
         Concrete answers are checked (:func:`~april_jax.methods.experts.check_answers`:
         a float or a code outside 0..3 raises); a traced code outside 0..3
         cannot be read and is treated as ``SKIP`` (the query is spent, the
         archive unchanged).
+
+        Raises:
+          ValueError: answers of another shape (or more than ``max_asks`` per run).
         """
-        check_answers(answer, "APRILMethod.update", shape=jnp.shape(state.queries))
+        shape = jnp.shape(state.queries)
+        if self.asks > 1:
+            answer = jnp.asarray(answer)
+            if answer.ndim == len(shape):
+                answer = answer[..., None]
+            many = answer.shape[-1] if answer.ndim == len(shape) + 1 else self.asks
+            check_answers(answer, "APRILMethod.update", shape=shape + (min(many, self.asks),))
+        else:
+            check_answers(answer, "APRILMethod.update", shape=shape)
         new, perf = jax.vmap(self._update_one, in_axes=(0, 0, 0, None))(
             state, proposal, answer, params)
         return new, jax.tree.map(lambda x: x[:, None], perf)

@@ -346,7 +346,7 @@ class Session:
 
     Raises:
       LogError: the log cannot be read or belongs to another session.
-      ValueError: bad arguments.
+      ValueError: bad arguments; ``config.promotion`` other than ``"answer"``.
     """
 
     def __init__(self, env, params, log: str, *, seed: int = 0, iterations: int = 20,
@@ -356,6 +356,10 @@ class Session:
         config = APRILConfig() if config is None else config
         if not isinstance(config, APRILConfig):
             raise ValueError(f"Session: config must be an APRILConfig, got {config!r}")
+        if config.promotion != "answer":
+            raise ValueError(f"Session: config.promotion must be 'answer' in a person's session, "
+                             f"got {config.promotion!r} (the evidence rule asks a pair again, "
+                             "which the session does not do yet)")
         if hasattr(env, "check_params"):
             env.check_params(params)
         notify = notify or _print_stderr

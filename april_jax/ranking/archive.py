@@ -225,21 +225,36 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
                             ranking.objective))
 
 
-def utility_best(ranking: Ranking) -> jax.Array:
-    """() int32: the stored vector of highest learned utility ``⟨w, u_i⟩``.
+def scored_best(ranking: Ranking, score: jax.Array) -> jax.Array:
+    """() int32: the stored vector of highest ``score`` (N,), keeping the best on a tie.
 
-    ``w = rowsᵀ α`` is the archive's own RankSVM solution, so the soft margin
-    can outvote a single answer that contradicts the others (issue 20's
-    ``APRILConfig(best="utility")``). The current best is kept when it ties
-    the maximum (no churn while ``w = 0``, e.g. before the first constraint);
-    −1 while the ranking is empty.
+    The current best is kept when it ties the maximum (no churn while every
+    score is equal, e.g. ``w = 0`` before the first constraint); rows ``≥
+    count`` never win; −1 while the ranking is empty.
     """
-    _check_unbatched(ranking, "utility_best")
-    w = ranking.alpha @ ranking.rows()
-    score = jnp.where(jnp.arange(ranking.capacity) < ranking.count, ranking.u @ w, -jnp.inf)
+    _check_unbatched(ranking, "scored_best")
+    score = jnp.where(jnp.arange(ranking.capacity) < ranking.count, score, -jnp.inf)
     top = jnp.argmax(score).astype(jnp.int32)
     keep = (ranking.best >= 0) & (score[jnp.maximum(ranking.best, 0)] >= score[top])
     return jnp.where(ranking.count > 0, jnp.where(keep, ranking.best, top), -1).astype(jnp.int32)
+
+
+def weights(ranking: Ranking) -> jax.Array:
+    """(D,) the archive's RankSVM solution ``w = rowsᵀ α`` (unbatched)."""
+    _check_unbatched(ranking, "weights")
+    return ranking.alpha @ ranking.rows()
+
+
+def utility_best(ranking: Ranking) -> jax.Array:
+    """() int32: the stored vector of highest learned utility ``⟨w, u_i⟩``.
+
+    ``w`` (:func:`weights`) is the archive's own RankSVM solution, so the soft
+    margin can outvote a single answer that contradicts the others (issue 20's
+    ``APRILConfig(best="utility")``). Ties keep the current best
+    (:func:`scored_best`); −1 while the ranking is empty.
+    """
+    _check_unbatched(ranking, "utility_best")
+    return scored_best(ranking, ranking.u @ weights(ranking))
 
 
 @pytree_dataclass
@@ -331,4 +346,4 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
 
 
 __all__ = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking",
-           "utility_best", "with_terminal"]
+           "scored_best", "utility_best", "weights", "with_terminal"]

@@ -49,17 +49,23 @@ import numpy as np
 
 from april_jax.core.keys import streams
 from april_jax.core.rollout import rollout_jit
-from april_jax.methods.experts import YES, EmulatedExpert, answer_code
+from april_jax.methods.experts import YES, EmulatedExpert
 
-__all__ = ["SETTINGS", "COLUMNS", "diagnose", "classify", "survival", "summary_table", "read",
-           "tables", "main"]
+__all__ = ["SETTINGS", "COLUMNS", "parse_setting", "diagnose", "classify", "survival",
+           "summary_table", "read", "write", "tables", "main"]
 
 SETTINGS = ("cancer 0", "cancer 0.05", "cancer 0.1", "cancer 0.2", "cancer flip=0.1",
             "mountain_car", "mountain_car flip=0.1", "mountain_car flip=0.2")
 """The default settings: ``ENV [σ] [TEACHER]`` (a teacher as ``april run --expert`` reads it)."""
 
 
-def _parse_setting(text: str):
+def parse_setting(text: str):
+    """``ENV [σ] [TEACHER]`` → ``(env, params, expert or None)``.
+
+    Raises:
+      ValueError: an env other than cancer, mountain_car or swarm; a σ on an
+        env without dynamics noise or outside [0, 1]; a teacher's bad text.
+    """
     import envs
     from april_jax.methods import experts
 
@@ -113,7 +119,8 @@ def _expected(env, method, params):
 
 
 def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queries: int = 40,
-             seed: int = 0, budget: int = 200) -> dict[str, np.ndarray]:
+             seed: int = 0, budget: int = 200,
+             options: dict | None = None) -> dict[str, np.ndarray]:
     """Drive APRIL query by query and record the champion's story.
 
     Args:
@@ -125,11 +132,16 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
       queries: queries T >= 1.
       seed: the study's seed.
       budget: the self-training budget.
+      options: APRIL's configuration beyond the paper's, by field name
+        (:class:`~april_jax.methods.loop.APRILConfig`; issue 28's remedies).
 
     Returns:
       ``{name: (R, T) array}``: ``shown``, ``expected`` (the champion's metrics
-      after each query), ``new_score``, ``old_score`` (expected scores of the new
-      policy and of the champion before the query), ``answer_yes``,
+      after each query), ``success`` (its evaluation rollouts' success rate),
+      ``answers`` (the expert's answers so far: the queries, unless
+      ``promotion="evidence"`` asked a pair again), ``new_score``,
+      ``old_score`` (expected scores of the new policy and of the champion
+      before the query), ``answer_yes`` (the query's first answer),
       ``truth_yes``, ``promoted`` (bool), and ``wrong``, ``missed`` (bool) and
       ``cause`` (0 none, 1 dynamics, 2 flip) from :func:`classify`.
 
@@ -143,7 +155,8 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
     check_int("runs", runs, 1, "diagnose")
     check_int("queries", queries, 1, "diagnose")
     _direction(env)  # before anything compiles
-    method = paper.make_method("april", env, queries, budget=budget, expert=expert)
+    method = paper.make_method("april", env, queries, budget=budget, expert=expert,
+                               options=options)
     truthful = EmulatedExpert(env)
     state = method.init(jax.random.key(seed), params, runs)
     expected = _expected(env, method, params)
@@ -153,15 +166,14 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
     @jax.jit
     def answers(state, proposal):
         k = jax.vmap(streams)(state.key).expert
-        given = jax.vmap(method.expert)(k, proposal.outcome, state.best_outcome)
         truth = jax.vmap(truthful)(k, proposal.outcome, state.best_outcome)
-        return answer_code(given), truth
+        return method.ask(state, proposal), truth
 
     metric_of = jax.jit(jax.vmap(env.metric))
     best_theta = jax.jit(jax.vmap(lambda a: a.best_theta))
     _, old_score = expected(best_theta(state.archive), state.eval_key)
-    rec = {k: [] for k in ("shown", "expected", "new_score", "old_score", "answer_yes",
-                           "truth_yes", "promoted")}
+    rec = {k: [] for k in ("shown", "expected", "success", "answers", "new_score", "old_score",
+                           "answer_yes", "truth_yes", "promoted")}
     for _ in range(queries):
         proposal = propose(state, params)
         code, truth = answers(state, proposal)
@@ -171,9 +183,11 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
         champion_metric, champion_score = expected(best_theta(state.archive), state.eval_key)
         rec["shown"].append(metric_of(state.best_outcome))
         rec["expected"].append(perf.value[:, 0])
+        rec["success"].append(perf.success[:, 0])
+        rec["answers"].append(state.answers)
         rec["new_score"].append(new_score)
         rec["old_score"].append(old_score)
-        rec["answer_yes"].append(code == YES)
+        rec["answer_yes"].append((code if code.ndim == 1 else code[:, 0]) == YES)
         rec["truth_yes"].append(truth)
         rec["promoted"].append(state.archive.ranking.best != before)
         old_score = champion_score
@@ -261,11 +275,12 @@ def summary_table(d: dict[str, np.ndarray], at: Sequence[int]) -> str:
     return "\n".join(lines)
 
 
-COLUMNS = ("shown", "expected", "new_score", "old_score", "answer_yes", "truth_yes",
-           "promoted", "wrong", "missed", "cause")
+COLUMNS = ("shown", "expected", "success", "answers", "new_score", "old_score", "answer_yes",
+           "truth_yes", "promoted", "wrong", "missed", "cause")
 """The columns of ``diagnosis.csv`` after ``setting,run,iteration`` (see :func:`diagnose`)."""
 
-_FLOATS = ("shown", "expected", "new_score", "old_score")
+_FLOATS = ("shown", "expected", "success", "new_score", "old_score")
+_INTS = ("answers",)  # int32 beyond int8's range
 
 
 def read(folder: str) -> dict[str, dict[str, np.ndarray]]:
@@ -279,10 +294,15 @@ def read(folder: str) -> dict[str, dict[str, np.ndarray]]:
         mine = [r for r in rows if r["setting"] == setting]
         runs = 1 + max(int(r["run"]) for r in mine)
         queries = max(int(r["iteration"]) for r in mine)
-        d = {c: np.zeros((runs, queries), float if c in _FLOATS else np.int8) for c in COLUMNS}
+        have = [c for c in COLUMNS if c in mine[0]]  # older files: no success, no answers
+        d = {c: np.zeros((runs, queries), float if c in _FLOATS else
+                         np.int32 if c in _INTS else np.int8) for c in have}
         for r in mine:
-            for c in COLUMNS:
+            for c in have:
                 d[c][int(r["run"]), int(r["iteration"]) - 1] = float(r[c]) if c in _FLOATS else int(r[c])
+        if "answers" not in d:  # one answer per query before the evidence rule
+            d["answers"] = np.broadcast_to(np.arange(1, queries + 1, dtype=np.int32),
+                                           (runs, queries)).copy()
         for c in ("answer_yes", "truth_yes", "promoted", "wrong", "missed"):
             d[c] = d[c].astype(bool)
         out[setting] = d
@@ -305,19 +325,25 @@ def tables(folder: str, settings: Sequence[str] | None = None,
     return "\n\n".join(parts)
 
 
-def _write(path: str, results: dict[str, dict[str, np.ndarray]]) -> None:
+def write(path: str, results: dict[str, dict[str, np.ndarray]]) -> None:
+    """Write ``{setting: record}`` as ``diagnosis.csv`` to ``path`` (atomically; :func:`read`)."""
+    import csv
+    import io
+
     from april_jax.studies.report import write_text_atomic
 
     cols = COLUMNS
-    out = ["setting,run,iteration," + ",".join(cols)]
+    buf = io.StringIO()
+    out = csv.writer(buf, lineterminator="\n")  # quotes a setting with a comma (a teacher's text)
+    out.writerow(["setting", "run", "iteration", *cols])
     for setting, d in results.items():
         runs, queries = d["shown"].shape
         for r in range(runs):
             for t in range(queries):
                 cells = [f"{float(d[c][r, t]):.6g}" if d[c].dtype.kind == "f" else str(int(d[c][r, t]))
                          for c in cols]
-                out.append(f"{setting},{r},{t + 1}," + ",".join(cells))
-    write_text_atomic(path, "\n".join(out) + "\n")
+                out.writerow([setting, r, t + 1, *cells])
+    write_text_atomic(path, buf.getvalue())
 
 
 def main(argv=None) -> int:
@@ -337,7 +363,7 @@ def main(argv=None) -> int:
     parsed = []
     for s in args.settings:
         try:
-            parsed.append((s, *_parse_setting(s)))
+            parsed.append((s, *parse_setting(s)))
         except ValueError as err:
             ap.error(f"--settings: {err}")
     from april_jax.driver import use_compile_cache
@@ -352,7 +378,7 @@ def main(argv=None) -> int:
                                  queries=args.iterations, seed=args.seed, budget=args.budget)
         print(f"\n## {text} ({args.runs} runs, {time.perf_counter() - t0:.0f} s)\n")
         print(summary_table(results[text], at), flush=True)
-        _write(os.path.join(args.out, "diagnosis.csv"), results)
+        write(os.path.join(args.out, "diagnosis.csv"), results)
     from april_jax.studies import stamp
 
     stamp.write(args.out, "diagnosis", {"runs": args.runs, "iterations": args.iterations,

@@ -74,7 +74,8 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
                 sigma0: float | None = None, irl_config: Any = None, expert: Any = None,
                 capacity: int | None = None, irl_budget: int | None = None,
                 best: str | None = None, equal: str | None = None,
-                criterion: str | None = None, eps: float | None = None) -> Any:
+                criterion: str | None = None, eps: float | None = None,
+                options: dict | None = None) -> Any:
     """The driver method for ``name`` (one of :data:`METHODS`) on ``env``.
 
     ``points`` is the x-axis length (queries; APRIL sizes its archive by it),
@@ -88,14 +89,16 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
     what APRIL does with an "equal" answer (:data:`april_jax.methods.loop.EQUAL_RULES`),
     ``criterion`` APRIL's self-training criterion (:data:`april_jax.methods.loop.CRITERIA`;
     default ``"aeus"``, ``"utility"`` for ``april-utility``), ``eps`` the ε of
-    APRIL's sensorimotor clusters (default ``APRILConfig``'s, docs/design.md §2's 0.5).
+    APRIL's sensorimotor clusters (default ``APRILConfig``'s, docs/design.md §2's 0.5),
+    ``options`` any other :class:`~april_jax.methods.loop.APRILConfig` fields by name
+    (e.g. ``{"best": "expected", "promotion": "evidence"}``, issue 28's remedies).
     """
     if name not in METHODS:
         raise ValueError(f"make_method: method must be one of {METHODS}, got {name!r}")
     if expert is not None and name not in ("april", "april-utility"):
         raise ValueError(f"make_method: expert applies to APRIL only, not {name!r}")
     for opt, value in (("best", best), ("equal", equal), ("criterion", criterion),
-                       ("eps", eps)):
+                       ("eps", eps), ("options", options)):
         if value is not None and name not in ("april", "april-utility"):
             raise ValueError(f"make_method: {opt} applies to APRIL only, not {name!r}")
     policy = MLPPolicy.for_env(env)
@@ -109,6 +112,10 @@ def make_method(name: str, env: Any, points: int, *, budget: int = 200,
             cap["equal"] = equal
         if eps is not None:
             cap["eps"] = eps
+        unknown = sorted(set(options or {}) - {f.name for f in dataclasses.fields(APRILConfig)})
+        if unknown:
+            raise ValueError(f"make_method: options {unknown} are not APRILConfig fields")
+        cap.update(options or {})
         return APRILMethod(env, policy, points, APRILConfig(es=es, criterion=crit, **cap),
                            expert=expert)
     if name in ("irl", "irl-goal"):

@@ -64,12 +64,15 @@ def _distinct(named):
         seen[b] = name
 
 
-def test_streams_are_five_independent_keys():
+def test_streams_are_seven_independent_keys():
     k = jax.random.key(11)
     s = keys.streams(k)
-    assert s._fields == ("next", "es", "demo", "expert", "draw")
-    # The split written out: stream i is the i-th of split(key, 5).
+    assert s._fields == ("next", "es", "demo", "expert", "draw", "score", "reask")
+    # The split written out: stream i is the i-th of split(key, 7) ...
     for i, x in enumerate(s):
+        _same(x, jax.random.split(k, 7)[i])
+    # ... and the first five are split(key, 5)'s, the scheme before score and reask.
+    for i, x in enumerate(s[:5]):
         _same(x, jax.random.split(k, 5)[i])
     _distinct(dict(zip(s._fields, s, strict=True)))
     st = keys.start(k)
@@ -110,6 +113,10 @@ def test_no_stream_is_a_key_another_consumer_derives(search):
                 named[f"q{q}.cmaes/{g}"] = x
         for i, x in enumerate(jax.random.split(s.demo, 11)):
             named[f"q{q}.demo/{i}"] = x
+        for i, x in enumerate(jax.random.split(s.score, 11)):
+            named[f"q{q}.score/{i}"] = x
+        for i, x in enumerate(jax.random.split(s.reask, 4)):
+            named[f"q{q}.reask/{i}"] = x
         key = s.next
     _distinct(named)
 

@@ -60,9 +60,9 @@ def test_survival_counts_a_reign_to_the_next_promotion_or_the_end():
 
 def test_a_bad_setting_is_named():
     with pytest.raises(ValueError, match="starts with cancer"):
-        diagnosis._parse_setting("reach 0.1")
+        diagnosis.parse_setting("reach 0.1")
     with pytest.raises(ValueError, match="no dynamics noise"):
-        diagnosis._parse_setting("mountain_car 0.1")
+        diagnosis.parse_setting("mountain_car 0.1")
     with pytest.raises(ValueError, match="needs score"):
         diagnosis.diagnose(Reach(), PARAMS, runs=1, queries=1)
 
@@ -78,7 +78,7 @@ def test_its_csv_reads_back_and_renders_as_a_generated_block(tmp_path):
                                 d["truth_yes"]))
     folder = tmp_path / "results" / "diagnosis"
     folder.mkdir(parents=True)
-    diagnosis._write(str(folder / "diagnosis.csv"), {"cancer 0.1": d})
+    diagnosis.write(str(folder / "diagnosis.csv"), {"cancer 0.1": d})
     back = diagnosis.read(str(folder))["cancer 0.1"]
     for c in diagnosis.COLUMNS:
         np.testing.assert_allclose(back[c], d[c], rtol=1e-5)  # written with 6 significant digits

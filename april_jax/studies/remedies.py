@@ -1,0 +1,242 @@
+"""Issue 28's remedies against the paper's rule, on paired seeds, counted in answers.
+
+    python benchmarks/studies/remedies.py [--runs 21] [--iterations 40] [--seed 0]
+        [--settings "cancer 0.1" "mountain_car flip=0.2" ...]
+        [--variants paper expected evidence expected+evidence] [--out results/remedies]
+        [--resume]
+
+Each setting (``ENV [σ] [TEACHER]``, as :mod:`april_jax.studies.diagnosis` reads
+it) runs under each variant of :data:`VARIANTS`, an
+:class:`~april_jax.methods.loop.APRILConfig` beside the paper's, with the same
+seed, so run r of every variant starts from the same key: the differences
+are paired. Every run is recorded query by query by
+:func:`april_jax.studies.diagnosis.diagnose` (the champion's expected value,
+its wrong promotions, the answers asked), into ``OUT/diagnosis.csv`` under
+the label ``SETTING / VARIANT``, rewritten atomically after each pair
+(``--resume`` skips the pairs it holds).
+
+The evidence rule asks some pairs more than once, so its curves are read
+against **answers asked**, not queries: a run's value at A answers is its
+champion's after the last query that brought its answers to at most A
+(:func:`value_at`). :func:`paired_tables` prints, per setting and answer
+count, each variant's mean and its paired difference from the paper's rule
+(± the paired standard error), and the worst later-minus-earlier change of
+each variant's curve from 10 answers on in paired standard errors (more
+answers never hurt: no positive entry beyond 1).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from april_jax.studies import diagnosis
+
+__all__ = ["VARIANTS", "value_at", "paired_tables", "plot", "main"]
+
+VARIANTS = {
+    "paper": {},
+    "expected": {"best": "expected"},
+    "evidence": {"promotion": "evidence"},
+    "expected+evidence": {"best": "expected", "promotion": "evidence"},
+}
+"""The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
+
+_SEP = " / "
+
+
+def value_at(d: dict[str, np.ndarray], answers: int, column: str = "expected") -> np.ndarray:
+    """(R,) each run's ``column`` after the last query with at most ``answers`` answers.
+
+    Args:
+      d: one setting's :func:`~april_jax.studies.diagnosis.diagnose` record.
+      answers: the answer count A >= 1.
+      column: ``expected`` (the champion's expected metric) or ``success``.
+
+    Returns:
+      NaN for a run whose first query already took more than A answers.
+
+    Raises:
+      ValueError: a run that has not reached A answers at its last query.
+    """
+    asked = np.asarray(d["answers"])
+    if np.any(asked[:, -1] < answers):
+        raise ValueError(f"value_at: {int(np.sum(asked[:, -1] < answers))} run(s) stop before "
+                         f"{answers} answers (at least {int(asked[:, -1].min())}); run more queries")
+    within = asked <= answers
+    last = within.shape[1] - 1 - np.argmax(within[:, ::-1], axis=1)
+    out = np.asarray(d[column], float)[np.arange(asked.shape[0]), last]
+    return np.where(within.any(axis=1), out, np.nan)
+
+
+def _se(x: np.ndarray) -> float:
+    return float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else 0.0
+
+
+def _worst_drop(d, marks) -> float:
+    """The largest mean(later − earlier) / paired s.e. over answer counts ≥ 10 (lower is better)."""
+    marks = [a for a in marks if a >= 10]
+    if len(marks) < 2:
+        return float("nan")
+    worst = -np.inf
+    for i, a in enumerate(marks):
+        for b in marks[i + 1:]:
+            diff = value_at(d, b) - value_at(d, a)
+            se = _se(diff)
+            worst = max(worst, diff.mean() / se if se > 0 else (0.0 if diff.mean() <= 0 else np.inf))
+    return worst
+
+
+def paired_tables(folder: str, settings: Sequence[str] | None = None,
+                  at: Sequence[int] | None = None) -> str:
+    """The paired comparison of ``folder``'s variants, one table per setting.
+
+    Args:
+      folder: a results folder this study wrote.
+      settings: the settings to show (default all, in the file's order).
+      at: the answer counts (default 10, 20, 40).
+
+    Returns:
+      Markdown: per setting, a row per variant with its mean expected metric
+      at each answer count (lower is better), ``Δ`` its paired difference
+      from ``paper`` ± the paired s.e., the success share where the env has
+      one that varies, the answers per query, and the worst later − earlier
+      change from 10 answers on, in paired s.e. (> 1: more answers hurt).
+
+    Raises:
+      ValueError: a setting without a ``paper`` row, or one not in ``folder``.
+    """
+    results = diagnosis.read(folder)
+    by_setting: dict[str, dict[str, dict]] = {}
+    for label, d in results.items():
+        setting, _, variant = label.rpartition(_SEP)
+        by_setting.setdefault(setting, {})[variant] = d
+    names = list(settings) if settings else list(by_setting)
+    missing = [n for n in names if n not in by_setting]
+    if missing:
+        raise ValueError(f"remedies: settings {missing} not in {folder} (it has {list(by_setting)})")
+    marks = list(at or (10, 20, 40))
+    parts = []
+    for name in names:
+        rows = by_setting[name]
+        if "paper" not in rows:
+            raise ValueError(f"remedies: setting {name!r} has no paper row to pair with")
+        ref = rows["paper"]
+        runs = ref["expected"].shape[0]
+        head = ["variant"] + [f"{a} answers (Δ vs paper)" for a in marks] + [
+            f"at the top, {marks[-1]}", "answers per query", "worst later − earlier (s.e.)"]
+        lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
+        for variant, d in rows.items():
+            cells = [f"**{variant}**" if variant == "paper" else variant]
+            for a in marks:
+                v = value_at(d, a)
+                if variant == "paper":
+                    cells.append(f"{v.mean():.4g}")
+                else:
+                    diff = v - value_at(ref, a)
+                    cells.append(f"{v.mean():.4g} ({diff.mean():+.3g} ± {_se(diff):.2g})")
+            top = value_at(d, marks[-1], "success") if "success" in d else None
+            cells.append("–" if top is None else f"{100 * np.mean(top >= 1.0):.0f} %")
+            q = d["answers"].shape[1]
+            cells.append(f"{d['answers'][:, -1].mean() / q:.2f}")
+            worst = _worst_drop(d, marks)
+            cells.append("–" if np.isnan(worst) else f"{worst:+.1f}")
+            lines.append("| " + " | ".join(cells) + " |")
+        parts.append(f"**{name}** ({runs} runs, paired seeds)\n\n" + "\n".join(lines))
+    return "\n\n".join(parts)
+
+
+def plot(folder: str, out: str | None = None) -> str:
+    """Each setting's mean curve per variant against answers asked → ``OUT`` (a PNG).
+
+    Needs matplotlib (the ``plot`` extra). Returns the path written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from april_jax.studies.report import save_figure
+
+    results = diagnosis.read(folder)
+    settings = list(dict.fromkeys(label.rpartition(_SEP)[0] for label in results))
+    fig, axes = plt.subplots(1, len(settings), figsize=(4.2 * len(settings), 3.4), squeeze=False)
+    for ax, setting in zip(axes[0], settings, strict=True):
+        for label, d in results.items():
+            if label.rpartition(_SEP)[0] != setting:
+                continue
+            top = int(d["answers"][:, -1].min())
+            xs = np.arange(1, top + 1)
+            ys = [np.nanmean(value_at(d, a)) for a in xs]
+            ax.plot(xs, ys, label=label.rpartition(_SEP)[2])
+        ax.set_title(setting, fontsize=9)
+        ax.set_xlabel("answers asked")
+        ax.set_ylabel("champion's expected metric (lower is better)")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    path = out or os.path.join(folder, "remedies.png")
+    save_figure(fig, path)
+    return path
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=21)
+    ap.add_argument("--iterations", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--budget", type=int, default=200)
+    ap.add_argument("--settings", nargs="+", default=["cancer 0.1", "mountain_car flip=0.2"])
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--at", type=int, nargs="+", default=[10, 20, 40])
+    ap.add_argument("--out", default="results/remedies")
+    ap.add_argument("--resume", action="store_true")
+    args = ap.parse_args(argv)
+    for name in ("runs", "iterations", "budget"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
+    if "paper" not in args.variants:
+        ap.error("--variants must include paper (the reference of the paired differences)")
+    parsed = []
+    for s in args.settings:
+        try:
+            parsed.append((s, *diagnosis.parse_setting(s)))
+        except ValueError as err:
+            ap.error(f"--settings: {err}")
+    from april_jax.driver import use_compile_cache
+
+    use_compile_cache()
+    os.makedirs(args.out, exist_ok=True)
+    have = os.path.exists(os.path.join(args.out, "diagnosis.csv"))
+    results = diagnosis.read(args.out) if args.resume and have else {}
+    t_all = time.perf_counter()
+    for text, env, params, expert in parsed:
+        for variant in args.variants:
+            label = f"{text}{_SEP}{variant}"
+            if label in results:
+                print(f"{label}: in {args.out} already (--resume)", flush=True)
+                continue
+            t0 = time.perf_counter()
+            results[label] = diagnosis.diagnose(
+                env, params, expert=expert, runs=args.runs, queries=args.iterations,
+                seed=args.seed, budget=args.budget, options=VARIANTS[variant])
+            diagnosis.write(os.path.join(args.out, "diagnosis.csv"), results)
+            print(f"{label}: {args.runs} runs in {time.perf_counter() - t0:.0f} s", flush=True)
+        marks = [a for a in args.at if a <= args.iterations]
+        print("\n" + paired_tables(args.out, [text], marks) + "\n", flush=True)
+    from april_jax.studies import stamp
+
+    stamp.write(args.out, "remedies", {"runs": args.runs, "iterations": args.iterations,
+                                       "seed": args.seed, "budget": args.budget,
+                                       "settings": [p[0] for p in parsed],
+                                       "variants": {v: VARIANTS[v] for v in args.variants},
+                                       "resumed": bool(args.resume and have)},
+                time.perf_counter() - t_all)
+    try:
+        print(f"wrote {plot(args.out)}")
+    except ImportError:
+        print("matplotlib is not installed (pip install 'april-jax[plot]'): no figure")
+    return 0
