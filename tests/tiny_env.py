@@ -92,3 +92,15 @@ class ScoredReach(Reach):
 
     def score(self, outcome, params):
         return -outcome.distance
+
+
+@dataclasses.dataclass(frozen=True)
+class NoisyReach(Reach):
+    """Reach with a noisy actuator: every trajectory depends on its rollout key."""
+
+    name: str = "noisy_reach"
+    stochastic: bool = True
+
+    def step(self, key, state, action, params):
+        noisy = jnp.reshape(action, ()) + 0.5 * jax.random.normal(key)
+        return super().step(key, state, noisy, params)

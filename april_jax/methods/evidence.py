@@ -16,9 +16,9 @@ spent (undecided: nothing archived). A "no" is taken at once: a wrong
 rejection loses one proposal, a wrong promotion the champion.
 
 ε is never given: its posterior over :data:`FLIP_GRID` (uniform prior) is
-updated after every pair by that pair's likelihood ``½ Σ_truth Π P(a_i | truth,
-ε)``; a pair asked once carries no information about ε (both truths give
-probability 1/2), a pair answered "yes" then "no" is evidence of ε > 0.
+updated after every pair by that pair's likelihood ``Σ_truth Π P(a_i | truth,
+ε)`` (over the truth's prior ½); a pair asked once carries no information
+about ε (the sum is 1 for every ε), a pair answered "yes" then "no" is evidence of ε > 0.
 Answers other than "yes" and "no" (equal, skip) among the repeats are counted
 and carry no weight. The references: Sheng, Provost & Ipeirotis (KDD 2008) on
 repeated labelling; Akrour et al. (ICML 2014, *Programming by Feedback*) on
@@ -66,16 +66,17 @@ def decide(codes: jax.Array, flip_loglik: jax.Array, alpha: float):
         no = (on & (codes == NO)).sum()
         return jnp.stack([no * right + yes * wrong, yes * right + no * wrong], -1)
 
-    def p_yes(asked):
+    def log_odds(asked):  # log P(yes | answers) / P(no | answers): exactly 0 when y = n
         joint = pair_loglik(asked) + flip_loglik[:, None]
-        return jnp.exp(jax.nn.logsumexp(joint[:, 1]) - jax.nn.logsumexp(joint))
+        return jax.nn.logsumexp(joint[:, 1]) - jax.nn.logsumexp(joint[:, 0])
 
+    threshold = float(np.log((1.0 - alpha) / alpha))  # P(yes) ≥ 1 − α
     first = codes[0]
     decided = first != YES
     code, asked = first, jnp.int32(1)
     for j in range(n):
-        p = p_yes(asked)
-        promote, reject = p >= 1.0 - alpha, p < 0.5
+        odds = log_odds(asked)
+        promote, reject = odds >= threshold, odds < 0.0
         now = ~decided & (promote | reject)
         code = jnp.where(now, jnp.where(promote, YES, NO), code)
         decided = decided | now

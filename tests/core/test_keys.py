@@ -11,11 +11,10 @@ expert beside the batched run, then replays its log.
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from close import assert_close_f32
-from tiny_env import Reach
+from tiny_env import NoisyReach, Reach
 
 import april_jax
 from april_jax import person
@@ -28,18 +27,6 @@ from april_jax.methods.experts import NoisyExpert, answer_code
 from april_jax.methods.loop import APRILConfig, APRILMethod
 
 CONFIG = APRILConfig(es=ESConfig(budget=22), num_trajectories=2, eval_rollouts=2)
-
-
-@dataclasses.dataclass(frozen=True)
-class NoisyReach(Reach):
-    """Reach with a noisy actuator: every trajectory depends on its rollout key."""
-
-    name: str = "noisy_reach"
-    stochastic: bool = True
-
-    def step(self, key, state, action, params):
-        noisy = jnp.reshape(action, ()) + 0.5 * jax.random.normal(key)
-        return super().step(key, state, noisy, params)
 
 
 def _data(k):
