@@ -15,7 +15,8 @@ from april_jax.core.clusters import DEFAULT_CAPACITY, DEFAULT_EPS
 from april_jax.core.es import ESConfig
 from april_jax.ranking import ranksvm
 
-__all__ = ["APRILConfig", "BEST_RULES", "CRITERIA", "EQUAL_RULES", "PROMOTION_RULES"]
+__all__ = ["APRILConfig", "BEST_RULES", "CHAMPION_RULES", "CRITERIA", "EQUAL_RULES",
+           "PROMOTION_RULES"]
 
 CRITERIA = ("aeus", "eubo", "thompson", "utility")
 """Self-training criteria: AEUS (the paper), EUBO or Thompson sampling on a Laplace
@@ -31,6 +32,11 @@ BEST_RULES = ("last_winner", "utility", "expected")
 preferred (the paper, docs/design.md §1), the archived one of highest learned utility,
 or the archived policy of highest learned utility of its *mean* behaviour over fresh
 rollouts (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
+
+CHAMPION_RULES = ("stored", "fresh")
+"""What the expert compares a new demonstration with (``APRILConfig.champion``): the best's
+stored demonstration (the paper), or a fresh rollout of the best policy under the new
+demonstration's key (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
 
 PROMOTION_RULES = ("answer", "evidence")
 """When a "yes" makes the new demonstration the best (``APRILConfig.promotion``): at
@@ -118,6 +124,17 @@ class APRILConfig:
       best_rollouts: with ``best="expected"``, the rollouts of each archived
         policy whose mean behaviour vector is scored; None = ``num_trajectories``
         (11 on a stochastic env, 1 on a deterministic one).
+      champion: ``"stored"`` (the paper: each new demonstration is compared
+        with the best's stored demonstration) or ``"fresh"``: every query
+        also rolls the best policy out again with the new demonstration's key
+        (common random numbers: the same start and noise draws), the expert
+        compares the two fresh trajectories, and both join the archive (the
+        champion's as a new row of the same θ, which becomes the best's row,
+        :func:`april_jax.ranking.archive.redemonstrate_best`), so the
+        constraint is between the two trajectories shown. The archive has
+        room for ``2 · queries + 1`` demonstrations. A person is shown two
+        new trajectories per answer; the terminal and web sessions do not
+        offer it yet.
       promotion: ``"answer"`` (the paper: one "yes" promotes the new
         demonstration) or ``"evidence"``: a "yes" is asked again, on the same
         pair, until the answers make ``P(new ≻ best | answers) ≥ 1 −
@@ -169,6 +186,7 @@ class APRILConfig:
     best: str = "last_winner"
     equal: str = "skip"
     best_rollouts: int | None = None
+    champion: str = "stored"
     promotion: str = "answer"
     promotion_alpha: float = 0.1
     max_asks: int = 3
@@ -194,7 +212,8 @@ class APRILConfig:
         for name in ("aeus_dedup", "terminal_cluster", "common_random_numbers"):
             check_bool(name, getattr(self, name), where)
         for name, choices in (("criterion", CRITERIA), ("best", BEST_RULES),
-                              ("equal", EQUAL_RULES), ("promotion", PROMOTION_RULES), ("optimizer", ("es", "cmaes")),
+                              ("equal", EQUAL_RULES), ("promotion", PROMOTION_RULES),
+                              ("champion", CHAMPION_RULES), ("optimizer", ("es", "cmaes")),
                               ("aeus_runs", ("map", "vmap")), ("aeus_method", ("chunked", "queue")),
                               ("aeus_warm", ranksvm.WARM_STARTS)):
             check_choice(name, getattr(self, name), choices, where)

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 from april_jax._checks import check_int as _int
 from april_jax._checks import pytree_dataclass
 from april_jax.core import keys as keys_lib
-from april_jax.core.behaviour import Behaviour
+from april_jax.core.behaviour import Behaviour, commit
 from april_jax.core.behaviour import behaviour_batch_unchecked as _behaviour_batch_jit
 from april_jax.core.behaviour import behaviour_unchecked as _behaviour_jit
 from april_jax.core.clusters import default_private_capacity
@@ -129,6 +129,11 @@ class Proposal(NamedTuple):
       chain: () int32, the ES chain the proposal came from (0: started from
         the best demonstration, ≥ 1: a restart from θ ~ N(0, I)).
       key: the run's key after this iteration.
+      champion_behaviour, champion_outcome, champion_sm, champion_valid: with
+        ``champion="fresh"``, the best policy's fresh trajectory under the
+        demonstration's key (what the expert compares with); None otherwise.
+        ``behaviour`` is then placed among the clusters the champion's
+        trajectory extends.
     """
 
     theta: jax.Array
@@ -142,6 +147,10 @@ class Proposal(NamedTuple):
     chain: jax.Array
     key: jax.Array
     nonfinite: jax.Array
+    champion_behaviour: Any = None
+    champion_outcome: Any = None
+    champion_sm: Any = None
+    champion_valid: Any = None
 
 
 def _index0(tree):
@@ -210,6 +219,12 @@ class APRILMethod:
         return k if k is not None else (11 if self.env.stochastic else 1)
 
     @property
+    def capacity(self) -> int:
+        """The archive's demonstrations: ``queries + 1``, or ``2 · queries + 1`` with a fresh
+        champion (two trajectories per query)."""
+        return (2 if self.config.champion == "fresh" else 1) * self.queries + 1
+
+    @property
     def best_rollouts(self) -> int:
         """The rollouts per archived policy of ``best="expected"``."""
         k = self.config.best_rollouts
@@ -260,8 +275,8 @@ class APRILMethod:
     def _init_one(self, key, params):
         k_theta, k_demo, k_eval, k_run = keys_lib.start(key)
         env = self.env
-        rows = 2 * self.queries if self.config.equal == "tie" else None
-        arch = archive_lib.init_archive(self.queries + 1, self.policy.num_params,
+        rows = 2 * self.queries if self.config.equal == "tie" else self.queries
+        arch = archive_lib.init_archive(self.capacity, self.policy.num_params,
                                         self.config.cluster_capacity, env.sensorimotor_dim,
                                         terminal=self.config.terminal_cluster, rows=rows)
         theta = self.policy.init(k_theta)
@@ -270,7 +285,7 @@ class APRILMethod:
                                        self.config.solver, self._terminal_horizon(params))
         chains = self.config.es.chains
         outcomes = jax.tree.map(
-            lambda x: jnp.zeros((self.queries + 1,) + x.shape, x.dtype).at[0].set(x), outcome)
+            lambda x: jnp.zeros((self.capacity,) + x.shape, x.dtype).at[0].set(x), outcome)
         return APRILState(
             archive=arch, best_outcome=outcome, outcomes=outcomes, key=k_run, eval_key=k_eval,
             queries=jnp.int32(0), fitness=jnp.float32(0.0),
@@ -340,12 +355,22 @@ class APRILMethod:
             es = selftraining.cmaes_search(fitness, best, k_es, self.config.es)
         else:
             es = one_plus_lambda_batch(fitness, best, k_es, self.config.es, has_aux=True)
-        beh, outcome, sm, valid = jax.vmap(self.demonstrate, in_axes=(0, 0, 0, None))(
-            arch.clusters, es.theta, k_demo, params)
+        demo = jax.vmap(self.demonstrate, in_axes=(0, 0, 0, None))
+        clusters, champion = arch.clusters, {}
+        if self.config.champion == "fresh":
+            # The best again, with the demonstration's key: both meet the same noise.
+            cb, co, csm, cv = demo(arch.clusters, best, k_demo, params)
+            clusters = jax.vmap(lambda c, b: commit(c, b).clusters)(arch.clusters, cb)
+            champion = {"champion_behaviour": cb, "champion_outcome": co, "champion_sm": csm,
+                        "champion_valid": cv}
+        beh, outcome, sm, valid = demo(clusters, es.theta, k_demo, params)
+        bad = jax.vmap(nonfinite_count)(sm, valid)
+        if champion:
+            bad = bad + jax.vmap(nonfinite_count)(champion["champion_sm"], champion["champion_valid"])
         return Proposal(theta=es.theta, behaviour=beh, outcome=outcome, trajectory_sm=sm,
                         trajectory_valid=valid, fitness=es.fitness, sigma=es.sigma,
                         unconverged=es.aux[:, 0], chain=es.chain, key=key,
-                        nonfinite=es.aux[:, 1] + jax.vmap(nonfinite_count)(sm, valid))
+                        nonfinite=es.aux[:, 1] + bad, **champion)
 
     def expected_scores(self, arch, params, key):
         """The learned utility of each archived policy's mean behaviour (one run).
@@ -385,7 +410,12 @@ class APRILMethod:
         else:
             code, asked, flip_loglik = answer_code(answer), jnp.int32(1), state.flip_loglik
         tie = self.config.equal == "tie"
-        new_arch = archive_lib.demonstrate(arch, proposal.theta, proposal.behaviour,
+        fresh = self.config.champion == "fresh"
+        shown = arch
+        if fresh:  # the champion's fresh trajectory becomes the best's row first
+            shown = archive_lib.redemonstrate_best(arch, proposal.champion_behaviour,
+                                                   self._terminal_horizon(params))
+        new_arch = archive_lib.demonstrate(shown, proposal.theta, proposal.behaviour,
                                            code == YES, self.config.C, self.config.solver,
                                            self._terminal_horizon(params),
                                            tie=(code == EQUAL) if tie else False)
@@ -393,10 +423,16 @@ class APRILMethod:
         # is not archived; the query is spent.
         ignored = (code == SKIP) | ((code == EQUAL) & (not tie)) | (code < 0) | (code > SKIP)
         new_arch = jax.tree.map(lambda old, nw: jnp.where(ignored, old, nw), arch, new_arch)
-        i = jnp.minimum(arch.ranking.count, arch.ranking.capacity - 1)
-        room = ~arch.ranking.full & ~ignored
+        outcomes = state.outcomes
+        if fresh:
+            i = jnp.minimum(arch.ranking.count, arch.ranking.capacity - 1)
+            room = ~arch.ranking.full & ~ignored
+            outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
+                                    outcomes, proposal.champion_outcome)
+        i = jnp.minimum(shown.ranking.count, shown.ranking.capacity - 1)
+        room = ~shown.ranking.full & ~ignored
         outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
-                                state.outcomes, proposal.outcome)
+                                outcomes, proposal.outcome)
         if self.config.best in ("utility", "expected"):
             if self.config.best == "utility":
                 best = archive_lib.utility_best(new_arch.ranking)
@@ -509,7 +545,8 @@ class APRILMethod:
           each; :meth:`update` uses as many as the rule needs and counts them).
         """
         s = jax.vmap(keys_lib.streams)(state.key)
-        first = answer_code(jax.vmap(self.expert)(s.expert, proposal.outcome, state.best_outcome))
+        best = self.shown_best(state, proposal)
+        first = answer_code(jax.vmap(self.expert)(s.expert, proposal.outcome, best))
         if self.asks == 1:
             return first
 
@@ -517,8 +554,13 @@ class APRILMethod:
             ks = jax.random.split(key, self.asks - 1)
             return jax.vmap(lambda k: answer_code(self.expert(k, new, best)))(ks)
 
-        more = jax.vmap(again)(s.reask, proposal.outcome, state.best_outcome)
+        more = jax.vmap(again)(s.reask, proposal.outcome, best)
         return jnp.concatenate([first[:, None], more], axis=1)
+
+    def shown_best(self, state: APRILState, proposal: Proposal):
+        """The outcome the expert compares ``proposal`` with: the best's stored one, or
+        with ``champion="fresh"`` the best policy's fresh rollout (leading axis R)."""
+        return proposal.champion_outcome if self.config.champion == "fresh" else state.best_outcome
 
     def propose(self, state: APRILState, params) -> Proposal:
         """Steps 1–2 for every run (for an expert outside jit)."""

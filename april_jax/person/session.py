@@ -346,7 +346,8 @@ class Session:
 
     Raises:
       LogError: the log cannot be read or belongs to another session.
-      ValueError: bad arguments; ``config.promotion`` other than ``"answer"``.
+      ValueError: bad arguments; ``config.promotion`` other than ``"answer"`` or
+        ``config.champion`` other than ``"stored"``.
     """
 
     def __init__(self, env, params, log: str, *, seed: int = 0, iterations: int = 20,
@@ -360,6 +361,10 @@ class Session:
             raise ValueError(f"Session: config.promotion must be 'answer' in a person's session, "
                              f"got {config.promotion!r} (the evidence rule asks a pair again, "
                              "which the session does not do yet)")
+        if config.champion != "stored":
+            raise ValueError(f"Session: config.champion must be 'stored' in a person's session, "
+                             f"got {config.champion!r} (a fresh champion shows two new "
+                             "trajectories per answer, which the session does not do yet)")
         if hasattr(env, "check_params"):
             env.check_params(params)
         notify = notify or _print_stderr

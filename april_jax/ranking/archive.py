@@ -134,7 +134,10 @@ def init_ranking(capacity: int, dim: int, rows: int | None = None) -> Ranking:
     """An empty ranking of ``capacity`` vectors of length ``dim``.
 
     ``rows``: room for constraints, default ``capacity − 1`` (one per vector
-    after the first); a tie (:func:`add` with ``tie``) takes two.
+    after the first); a tie (:func:`add` with ``tie``) takes two, and a
+    vector stored without a constraint (:func:`redemonstrate_best`) none, so
+    fewer rows than vectors can do. A vector added with no room left for its
+    constraint is stored without one.
     """
     check_positive_int("capacity", capacity, "init_ranking")
     check_positive_int("dim", dim, "init_ranking")
@@ -143,9 +146,6 @@ def init_ranking(capacity: int, dim: int, rows: int | None = None) -> Ranking:
     t = capacity - 1
     if rows is not None:
         check_positive_int("rows", rows, "init_ranking")
-        if rows < t:
-            raise ValueError(f"init_ranking: rows must be an integer >= capacity - 1 = {t}, "
-                             f"got {rows}")
         t = rows
     return Ranking(
         u=jnp.zeros((capacity, dim), jnp.float32),
@@ -187,9 +187,9 @@ def add(ranking: Ranking, u_new: jax.Array, new_wins: jax.Array, C=100.0,
     first = i == 0
     u_best = ranking.best_vector()
     duplicate = ~first & jnp.all(u_new == u_best)
-    add_constraint = room & ~first & ~duplicate
     j = ranking.n_constraints
     rows = ranking.rows_capacity
+    add_constraint = room & ~first & ~duplicate & (j < rows)
     tie = jnp.asarray(tie, bool)
     tie_room = j + 1 < rows
     add_constraint = add_constraint & (~tie | tie_room)
@@ -345,5 +345,40 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
     )
 
 
+def redemonstrate_best(archive: Archive, behaviour: Behaviour,
+                       horizon: int | None = None) -> Archive:
+    """Store a fresh demonstration of the best policy as a new row that becomes the best.
+
+    ``APRILConfig(champion="fresh")`` (docs/design.md §1 "Remedies for a noisy
+    world"): the expert compares the new demonstration with a fresh rollout
+    of the best policy, so that rollout, not the best's older one, is what the
+    next constraint (:func:`demonstrate`) ranks the new demonstration
+    against. No constraint is added; the row's θ is the best's. Without room
+    the archive is unchanged.
+
+    Args:
+      archive: one run's archive.
+      behaviour: the fresh trajectory's :class:`Behaviour` against
+        ``archive.clusters`` (unbatched).
+      horizon: T, needed with a terminal cluster (:func:`demonstrate`).
+    """
+    _check_unbatched(archive.ranking, "redemonstrate_best")
+    committed = commit(archive.clusters, behaviour)
+    u = committed.u
+    r = archive.ranking
+    if r.dim == archive.clusters.capacity + 1:
+        if horizon is None:
+            raise ValueError("redemonstrate_best: an archive with a terminal cluster needs the "
+                             "horizon")
+        u = with_terminal(u, behaviour.n_valid, horizon, archive.clusters.capacity)
+    i = jnp.minimum(r.count, r.capacity - 1)
+    room = ~r.full
+    ranking = dataclasses.replace(
+        r, u=jnp.where(room, r.u.at[i].set(u), r.u), count=jnp.where(room, r.count + 1, r.count),
+        best=jnp.where(room, i, r.best).astype(jnp.int32))
+    theta = jnp.where(room, archive.theta.at[i].set(archive.best_theta), archive.theta)
+    return Archive(ranking=ranking, theta=theta, clusters=committed.clusters)
+
+
 __all__ = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking",
-           "scored_best", "utility_best", "weights", "with_terminal"]
+           "redemonstrate_best", "scored_best", "utility_best", "weights", "with_terminal"]

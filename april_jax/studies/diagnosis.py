@@ -166,7 +166,7 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
     @jax.jit
     def answers(state, proposal):
         k = jax.vmap(streams)(state.key).expert
-        truth = jax.vmap(truthful)(k, proposal.outcome, state.best_outcome)
+        truth = jax.vmap(truthful)(k, proposal.outcome, method.shown_best(state, proposal))
         return method.ask(state, proposal), truth
 
     metric_of = jax.jit(jax.vmap(env.metric))

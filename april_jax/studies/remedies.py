@@ -2,7 +2,7 @@
 
     python benchmarks/studies/remedies.py [--runs 21] [--iterations 40] [--seed 0]
         [--settings "cancer 0.1" "mountain_car flip=0.2" ...]
-        [--variants paper expected evidence expected+evidence] [--out results/remedies]
+        [--variants paper expected evidence expected+evidence fresh ...] [--out results/remedies]
         [--resume]
 
 Each setting (``ENV [σ] [TEACHER]``, as :mod:`april_jax.studies.diagnosis` reads
@@ -43,6 +43,9 @@ VARIANTS = {
     "expected": {"best": "expected"},
     "evidence": {"promotion": "evidence"},
     "expected+evidence": {"best": "expected", "promotion": "evidence"},
+    "fresh": {"champion": "fresh"},
+    "fresh+expected": {"champion": "fresh", "best": "expected"},
+    "fresh+expected+evidence": {"champion": "fresh", "best": "expected", "promotion": "evidence"},
 }
 """The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
 
@@ -190,7 +193,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget", type=int, default=200)
     ap.add_argument("--settings", nargs="+", default=["cancer 0.1", "mountain_car flip=0.2"])
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--variants", nargs="+", default=["paper", "expected", "evidence",
+                                                      "expected+evidence"],
+                    choices=list(VARIANTS))
     ap.add_argument("--at", type=int, nargs="+", default=[10, 20, 40])
     ap.add_argument("--out", default="results/remedies")
     ap.add_argument("--resume", action="store_true")

@@ -357,6 +357,7 @@ def _block_parser() -> argparse.ArgumentParser:
     ap.add_argument("--claims", action="store_true")  # Fig. 1: the paired-differences table
     ap.add_argument("--rules", choices=["best", "equal", "eubo", "thompson"],
                     default=None)  # rules_table's pairs (best_rules.py)
+    ap.add_argument("--paired", action="store_true")  # remedies.py: variants against the paper
     ap.add_argument("--by", default=None)  # another script renders the block
     ap.add_argument("--archived", default=None)  # kept as printed at this commit
     ap.add_argument("--ages", nargs="+", default=None)  # the table of every block's commit
@@ -394,6 +395,9 @@ def _block_table(a: argparse.Namespace, root: str) -> str:
     path = os.path.join(root, a.results)
     if a.rules is not None:
         table = rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
+    elif os.path.basename(path) == "diagnosis.csv" and a.paired:  # april_jax.studies.remedies
+        from april_jax.studies import remedies
+        table = remedies.paired_tables(os.path.dirname(path), a.settings, a.queries)
     elif os.path.basename(path) == "diagnosis.csv":  # april_jax.studies.diagnosis
         from april_jax.studies import diagnosis
         table = diagnosis.tables(os.path.dirname(path), a.settings, a.queries)

@@ -72,6 +72,8 @@ def test_its_csv_reads_back_and_renders_as_a_generated_block(tmp_path):
 
     rng = np.random.default_rng(1)
     d = {c: rng.normal(size=(3, 5)) for c in ("shown", "expected", "new_score", "old_score")}
+    d["success"] = rng.random((3, 5))
+    d["answers"] = np.cumsum(rng.integers(1, 4, size=(3, 5)), axis=1)
     for c in ("answer_yes", "truth_yes", "promoted"):
         d[c] = rng.random((3, 5)) < 0.5
     d.update(diagnosis.classify(d["promoted"], d["new_score"], d["old_score"], d["answer_yes"],
@@ -91,3 +93,13 @@ def test_its_csv_reads_back_and_renders_as_a_generated_block(tmp_path):
     assert "**cancer 0.1** (3 runs)" in text and "| 5 |" in text and "| 2 |" in text
     promotions = d["promoted"][:, :5].sum(axis=1).mean()
     assert f"| {promotions:.2f} |" in text
+    # A file written before the answers and success columns reads back with one answer per query.
+    old = [c for c in diagnosis.COLUMNS if c not in ("answers", "success")]
+    lines = (folder / "diagnosis.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    keep = [head.index(c) for c in ["setting", "run", "iteration", *old]]
+    (folder / "diagnosis.csv").write_text(
+        "\n".join(",".join(line.split(",")[i] for i in keep) for line in lines) + "\n")
+    back = diagnosis.read(str(folder))["cancer 0.1"]
+    np.testing.assert_array_equal(back["answers"], np.tile(np.arange(1, 6), (3, 1)))
+    assert "success" not in back
