@@ -2,8 +2,8 @@
 
     python benchmarks/studies/remedies.py [--runs 21] [--iterations 40] [--seed 0]
         [--settings "cancer 0.1" "mountain_car flip=0.2" ...]
-        [--variants paper expected evidence expected+evidence fresh ...] [--out results/remedies]
-        [--resume]
+        [--variants paper expected evidence expected+evidence fresh ...] [--grid]
+        [--out results/remedies] [--resume]
 
 Each setting (``ENV [σ] [TEACHER]``, as :mod:`april_jax.studies.diagnosis` reads
 it) runs under each variant of :data:`VARIANTS`, an
@@ -36,7 +36,7 @@ import numpy as np
 
 from april_jax.studies import diagnosis
 
-__all__ = ["VARIANTS", "value_at", "paired_tables", "plot", "main"]
+__all__ = ["VARIANTS", "GRID", "value_at", "paired_tables", "plot", "main"]
 
 VARIANTS = {
     "paper": {},
@@ -48,6 +48,25 @@ VARIANTS = {
     "fresh+expected+evidence": {"champion": "fresh", "best": "expected", "promotion": "evidence"},
 }
 """The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
+
+_CANCER = ["paper", "expected", "evidence", "expected+evidence", "fresh+expected"]
+_FLIPS = ["paper", "expected", "evidence", "expected+evidence"]
+GRID = {
+    "cancer 0.1": _CANCER,
+    "mountain_car flip=0.2": _FLIPS,
+    "cancer 0": _CANCER,
+    "mountain_car": _FLIPS,
+    "cancer flip=0.1": _FLIPS,
+    "mountain_car flip=0.1": _FLIPS,
+    "cancer 0.2": _CANCER,
+    "cancer 0.05": _CANCER,
+    "cancer flip=0.2": _FLIPS,
+    "cancer beta=0.1,eps=0.1,equal=0.05": _FLIPS,
+    "mountain_car beta=20,eps=0.1,equal=10": _FLIPS,
+}
+"""Issue 28's grid (``--grid``): setting → variants, the most telling settings first. The
+B-Pref mixes are those of docs/robustness.md's pilots (Boltzmann, 10 % mistakes, "equal"
+within a band); a fresh champion only differs from a stored one under noisy dynamics."""
 
 _SEP = " / "
 
@@ -150,6 +169,10 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
             cells.append("–" if np.isnan(worst) else f"{worst:+.1f}")
             lines.append("| " + " | ".join(cells) + " |")
         parts.append(f"**{name}** ({runs} runs, paired seeds)\n\n" + "\n".join(lines))
+    if any("fresh" in label.rpartition(_SEP)[2] for label in results):
+        parts.append("A *fresh* variant shows the expert two new trajectories per answer (the "
+                     "new policy's and the best's, under one key); the others show one new "
+                     "trajectory beside the best's stored one.")
     return "\n\n".join(parts)
 
 
@@ -196,6 +219,9 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="+", default=["paper", "expected", "evidence",
                                                       "expected+evidence"],
                     choices=list(VARIANTS))
+    ap.add_argument("--grid", action="store_true",
+                    help="run GRID's settings, each under its variants (overrides --settings "
+                         "and --variants)")
     ap.add_argument("--at", type=int, nargs="+", default=[10, 20, 40])
     ap.add_argument("--out", default="results/remedies")
     ap.add_argument("--resume", action="store_true")
@@ -205,8 +231,9 @@ def main(argv=None) -> int:
             ap.error(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
     if "paper" not in args.variants:
         ap.error("--variants must include paper (the reference of the paired differences)")
+    plan = GRID if args.grid else {s: args.variants for s in args.settings}
     parsed = []
-    for s in args.settings:
+    for s in plan:
         try:
             parsed.append((s, *diagnosis.parse_setting(s)))
         except ValueError as err:
@@ -219,7 +246,7 @@ def main(argv=None) -> int:
     results = diagnosis.read(args.out) if args.resume and have else {}
     t_all = time.perf_counter()
     for text, env, params, expert in parsed:
-        for variant in args.variants:
+        for variant in plan[text]:
             label = f"{text}{_SEP}{variant}"
             if label in results:
                 print(f"{label}: in {args.out} already (--resume)", flush=True)
@@ -236,8 +263,9 @@ def main(argv=None) -> int:
 
     stamp.write(args.out, "remedies", {"runs": args.runs, "iterations": args.iterations,
                                        "seed": args.seed, "budget": args.budget,
-                                       "settings": [p[0] for p in parsed],
-                                       "variants": {v: VARIANTS[v] for v in args.variants},
+                                       "plan": plan,
+                                       "variants": {v: VARIANTS[v] for v in
+                                                    dict.fromkeys(sum(plan.values(), []))},
                                        "resumed": bool(args.resume and have)},
                 time.perf_counter() - t_all)
     try:
