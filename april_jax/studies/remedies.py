@@ -125,8 +125,10 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
     Returns:
       Markdown: per setting, a row per variant with its mean expected metric
       at each answer count (lower is better), ``Δ`` its paired difference
-      from ``paper`` ± the paired s.e., the success share where the env has
-      one that varies, the answers per query, and the worst later − earlier
+      from ``paper`` ± the paired s.e., the champion's success rate over its
+      evaluation rollouts at the last count, averaged over runs (mountain car,
+      deterministic: the share of runs at the top), the answers per query,
+      and the worst later − earlier
       change from 10 answers on, in paired s.e. (> 1: more answers hurt).
 
     Raises:
@@ -150,7 +152,7 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
         ref = rows["paper"]
         runs = ref["expected"].shape[0]
         head = ["variant"] + [f"{a} answers (Δ vs paper)" for a in marks] + [
-            f"at the top, {marks[-1]}", "answers per query", "worst later − earlier (s.e.)"]
+            f"success at {marks[-1]} answers", "answers per query", "worst later − earlier (s.e.)"]
         lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
         for variant, d in rows.items():
             cells = [f"**{variant}**" if variant == "paper" else variant]
@@ -162,7 +164,7 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
                     diff = v - value_at(ref, a)
                     cells.append(f"{v.mean():.4g} ({diff.mean():+.3g} ± {_se(diff):.2g})")
             top = value_at(d, marks[-1], "success") if "success" in d else None
-            cells.append("–" if top is None else f"{100 * np.mean(top >= 1.0):.0f} %")
+            cells.append("–" if top is None else f"{100 * np.mean(top):.0f} %")
             q = d["answers"].shape[1]
             cells.append(f"{d['answers'][:, -1].mean() / q:.2f}")
             worst = _worst_drop(d, marks)
