@@ -52,7 +52,8 @@ from april_jax.core.rollout import rollout_jit
 from april_jax.methods.experts import YES, EmulatedExpert
 
 __all__ = ["SETTINGS", "COLUMNS", "parse_setting", "diagnose", "classify", "survival",
-           "summary_table", "read", "write", "tables", "main"]
+           "summary_table", "read", "write", "tables", "run_arguments", "check_run_arguments",
+           "main"]
 
 SETTINGS = ("cancer 0", "cancer 0.05", "cancer 0.1", "cancer 0.2", "cancer flip=0.1",
             "mountain_car", "mountain_car flip=0.1", "mountain_car flip=0.2")
@@ -284,10 +285,18 @@ _INTS = ("answers",)  # int32 beyond int8's range
 
 
 def read(folder: str) -> dict[str, dict[str, np.ndarray]]:
-    """``FOLDER/diagnosis.csv`` back as ``{setting: {column: (R, T) array}}`` (no pickle)."""
+    """``FOLDER/diagnosis.csv`` back as ``{setting: {column: (R, T) array}}`` (no pickle).
+
+    A ``diagnosis.csv.gz`` is read when there is no ``diagnosis.csv`` (the
+    compressed copy the repository keeps of a file over 2 MB; a fresh run wins).
+    """
     import csv
 
-    with open(os.path.join(folder, "diagnosis.csv"), encoding="utf-8", newline="") as f:
+    from april_jax.studies.report import open_text
+
+    plain = os.path.join(folder, "diagnosis.csv")
+    path = plain if os.path.exists(plain) or not os.path.exists(plain + ".gz") else plain + ".gz"
+    with open_text(path) as f:
         rows = list(csv.DictReader(f))
     out: dict[str, dict[str, np.ndarray]] = {}
     for setting in dict.fromkeys(r["setting"] for r in rows):
@@ -346,19 +355,29 @@ def write(path: str, results: dict[str, dict[str, np.ndarray]]) -> None:
     write_text_atomic(path, buf.getvalue())
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def run_arguments(ap: argparse.ArgumentParser) -> None:
+    """Add ``--runs --iterations --seed --budget`` (this study's and the remedies')."""
     ap.add_argument("--runs", type=int, default=21)
     ap.add_argument("--iterations", type=int, default=40)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget", type=int, default=200)
+
+
+def check_run_arguments(ap: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exit with a usage error naming the first of ``--runs --iterations --budget`` below 1."""
+    for name in ("runs", "iterations", "budget"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    run_arguments(ap)
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS))
     ap.add_argument("--at", type=int, nargs="+", default=[5, 10, 20, 40])
     ap.add_argument("--out", default="results/diagnosis")
     args = ap.parse_args(argv)
-    for name in ("runs", "iterations", "budget"):
-        if getattr(args, name) < 1:
-            ap.error(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
+    check_run_arguments(ap, args)
     at = [q for q in args.at if 1 <= q <= args.iterations] or [args.iterations]
     parsed = []
     for s in args.settings:

@@ -21,8 +21,8 @@ champion's after the last query that brought its answers to at most A
 (:func:`value_at`). :func:`paired_tables` prints, per setting and answer
 count, each variant's mean and its paired difference from the paper's rule
 (± the paired standard error), and the worst later-minus-earlier change of
-each variant's curve from 10 answers on in paired standard errors (more
-answers never hurt: no positive entry beyond 1).
+each variant's curve over every pair of answer counts from 10 on, in paired
+standard errors (more answers never hurt: no entry beyond +1).
 """
 
 from __future__ import annotations
@@ -99,15 +99,17 @@ def _se(x: np.ndarray) -> float:
     return float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else 0.0
 
 
-def _worst_drop(d, marks) -> float:
-    """The largest mean(later − earlier) / paired s.e. over answer counts ≥ 10 (lower is better)."""
-    marks = [a for a in marks if a >= 10]
-    if len(marks) < 2:
+def _worst_drop(d, last: int) -> float:
+    """The largest mean(later − earlier) / paired s.e. over every pair of answer counts
+    10 ≤ a < b ≤ ``last`` (lower is better); NaN when ``last`` < 11."""
+    counts = list(range(10, last + 1))
+    if len(counts) < 2:
         return float("nan")
+    values = {a: value_at(d, a) for a in counts}
     worst = -np.inf
-    for i, a in enumerate(marks):
-        for b in marks[i + 1:]:
-            diff = value_at(d, b) - value_at(d, a)
+    for i, a in enumerate(counts):
+        for b in counts[i + 1:]:
+            diff = values[b] - values[a]
             se = _se(diff)
             worst = max(worst, diff.mean() / se if se > 0 else (0.0 if diff.mean() <= 0 else np.inf))
     return worst
@@ -128,8 +130,8 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
       from ``paper`` ± the paired s.e., the champion's success rate over its
       evaluation rollouts at the last count, averaged over runs (mountain car,
       deterministic: the share of runs at the top), the answers per query,
-      and the worst later − earlier
-      change from 10 answers on, in paired s.e. (> 1: more answers hurt).
+      and the worst later − earlier change over every pair of answer counts
+      from 10 to the last, in paired s.e. (> 1: more answers hurt).
 
     Raises:
       ValueError: a setting without a ``paper`` row, or one not in ``folder``.
@@ -167,7 +169,7 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
             cells.append("–" if top is None else f"{100 * np.mean(top):.0f} %")
             q = d["answers"].shape[1]
             cells.append(f"{d['answers'][:, -1].mean() / q:.2f}")
-            worst = _worst_drop(d, marks)
+            worst = _worst_drop(d, marks[-1])
             cells.append("–" if np.isnan(worst) else f"{worst:+.1f}")
             lines.append("| " + " | ".join(cells) + " |")
         parts.append(f"**{name}** ({runs} runs, paired seeds)\n\n" + "\n".join(lines))
@@ -192,19 +194,28 @@ def plot(folder: str, out: str | None = None) -> str:
 
     results = diagnosis.read(folder)
     settings = list(dict.fromkeys(label.rpartition(_SEP)[0] for label in results))
-    fig, axes = plt.subplots(1, len(settings), figsize=(4.2 * len(settings), 3.4), squeeze=False)
-    for ax, setting in zip(axes[0], settings, strict=True):
+    cols = min(4, len(settings))
+    rows = -(-len(settings) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.3 * rows), squeeze=False)
+    colours = {v: f"C{i}" for i, v in enumerate(VARIANTS)}
+    for ax, setting in zip(axes.flat, settings):
         for label, d in results.items():
             if label.rpartition(_SEP)[0] != setting:
                 continue
-            top = int(d["answers"][:, -1].min())
+            variant = label.rpartition(_SEP)[2]
+            # up to the queries' count: every variant's curve over the same answers
+            top = min(int(d["answers"][:, -1].min()), d["answers"].shape[1])
             xs = np.arange(1, top + 1)
             ys = [np.nanmean(value_at(d, a)) for a in xs]
-            ax.plot(xs, ys, label=label.rpartition(_SEP)[2])
+            ax.plot(xs, ys, label=variant, color=colours.get(variant))
         ax.set_title(setting, fontsize=9)
         ax.set_xlabel("answers asked")
-        ax.set_ylabel("champion's expected metric (lower is better)")
-    axes[0][0].legend(fontsize=7)
+        ax.set_ylabel("champion's expected metric")
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(settings):]:
+        ax.axis("off")
+    fig.suptitle("lower is better; a fresh variant shows two new trajectories per answer",
+                 fontsize=9)
     fig.tight_layout()
     path = out or os.path.join(folder, "remedies.png")
     save_figure(fig, path)
@@ -213,10 +224,7 @@ def plot(folder: str, out: str | None = None) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=21)
-    ap.add_argument("--iterations", type=int, default=40)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--budget", type=int, default=200)
+    diagnosis.run_arguments(ap)
     ap.add_argument("--settings", nargs="+", default=["cancer 0.1", "mountain_car flip=0.2"])
     ap.add_argument("--variants", nargs="+", default=["paper", "expected", "evidence",
                                                       "expected+evidence"],
@@ -228,9 +236,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/remedies")
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args(argv)
-    for name in ("runs", "iterations", "budget"):
-        if getattr(args, name) < 1:
-            ap.error(f"--{name} must be an integer >= 1, got {getattr(args, name)}")
+    diagnosis.check_run_arguments(ap, args)
     if "paper" not in args.variants:
         ap.error("--variants must include paper (the reference of the paired differences)")
     plan = GRID if args.grid else {s: args.variants for s in args.settings}

@@ -395,10 +395,10 @@ def _block_table(a: argparse.Namespace, root: str) -> str:
     path = os.path.join(root, a.results)
     if a.rules is not None:
         table = rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
-    elif os.path.basename(path) == "diagnosis.csv" and a.paired:  # april_jax.studies.remedies
+    elif os.path.basename(path) in ("diagnosis.csv", "diagnosis.csv.gz") and a.paired:  # april_jax.studies.remedies
         from april_jax.studies import remedies
         table = remedies.paired_tables(os.path.dirname(path), a.settings, a.queries)
-    elif os.path.basename(path) == "diagnosis.csv":  # april_jax.studies.diagnosis
+    elif os.path.basename(path) in ("diagnosis.csv", "diagnosis.csv.gz"):  # studies.diagnosis
         from april_jax.studies import diagnosis
         table = diagnosis.tables(os.path.dirname(path), a.settings, a.queries)
     elif _is_fig1(path):

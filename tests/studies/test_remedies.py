@@ -53,9 +53,10 @@ def test_paired_tables_show_each_variants_paired_difference(tmp_path):
     assert "| 2.00 |" in text and "| 1.00 |" in text  # answers per query
     # The worst later − earlier change of the paper's curve, in paired standard errors.
     worst = -np.inf
-    for a, b in ((10, 20), (10, 40), (20, 40)):
-        x = paper["expected"][:, b - 1] - paper["expected"][:, a - 1]
-        worst = max(worst, x.mean() / (x.std(ddof=1) / 2))
+    for a in range(10, 41):
+        for b in range(a + 1, 41):
+            x = paper["expected"][:, b - 1] - paper["expected"][:, a - 1]
+            worst = max(worst, x.mean() / (x.std(ddof=1) / 2))
     assert f"| {worst:+.1f} |" in text.splitlines()[4]
     page = tmp_path / "page.md"
     page.write_text("<!-- begin: rem | results/remedies/diagnosis.csv --paired --queries 10 40 -->"
@@ -64,3 +65,9 @@ def test_paired_tables_show_each_variants_paired_difference(tmp_path):
     assert res.changed == ["rem"] and "**cancer 0.1** (4 runs, paired seeds)" in page.read_text()
     with pytest.raises(ValueError, match="not in"):
         remedies.paired_tables(str(folder), ["mountain_car"])
+    # The repository keeps a large file compressed: the gzip copy alone reads the same.
+    import gzip
+    raw = (folder / "diagnosis.csv").read_bytes()
+    (folder / "diagnosis.csv.gz").write_bytes(gzip.compress(raw, mtime=0))
+    (folder / "diagnosis.csv").unlink()
+    assert remedies.paired_tables(str(folder), at=[10, 20, 40]) == text
