@@ -173,7 +173,7 @@ def paired_tables(folder: str, settings: Sequence[str] | None = None,
             cells.append("–" if np.isnan(worst) else f"{worst:+.1f}")
             lines.append("| " + " | ".join(cells) + " |")
         parts.append(f"**{name}** ({runs} runs, paired seeds)\n\n" + "\n".join(lines))
-    if any("fresh" in label.rpartition(_SEP)[2] for label in results):
+    if any("fresh" in variant for name in names for variant in by_setting[name]):
         parts.append("A *fresh* variant shows the expert two new trajectories per answer (the "
                      "new policy's and the best's, under one key); the others show one new "
                      "trajectory beside the best's stored one.")

@@ -71,3 +71,18 @@ def test_paired_tables_show_each_variants_paired_difference(tmp_path):
     (folder / "diagnosis.csv.gz").write_bytes(gzip.compress(raw, mtime=0))
     (folder / "diagnosis.csv").unlink()
     assert remedies.paired_tables(str(folder), at=[10, 20, 40]) == text
+
+
+def test_the_figure_draws_every_setting(tmp_path):
+    pytest.importorskip("matplotlib")
+    rng = np.random.default_rng(2)
+    diagnosis.write(str(tmp_path / "diagnosis.csv"),
+                    {"cancer 0.1 / paper": _record(rng, 3, 12),
+                     "cancer 0.1 / fresh+expected": _record(rng, 3, 12),
+                     "mountain_car / paper": _record(rng, 3, 12)})
+    path = remedies.plot(str(tmp_path))
+    assert path.endswith("remedies.png") and (tmp_path / "remedies.png").stat().st_size > 1000
+    # The note on fresh variants follows the settings shown, not the whole file.
+    assert "two new trajectories" in remedies.paired_tables(str(tmp_path), ["cancer 0.1"], [10])
+    assert "two new trajectories" not in remedies.paired_tables(str(tmp_path), ["mountain_car"],
+                                                                [10])
