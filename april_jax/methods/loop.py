@@ -50,16 +50,8 @@ from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import check_env, rollout_jit
 from april_jax.methods import evidence, selftraining
-from april_jax.methods.config import BEST_RULES, CRITERIA, EQUAL_RULES, PROMOTION_RULES, APRILConfig
-from april_jax.methods.experts import (
-    EQUAL,
-    SKIP,
-    YES,
-    EmulatedExpert,
-    answer_code,
-    check_answers,
-    check_expert,
-)
+from april_jax.methods.config import BEST_RULES, CHAMPION_RULES, CRITERIA, EQUAL_RULES, PROMOTION_RULES, APRILConfig
+from april_jax.methods.experts import EQUAL, SKIP, YES, EmulatedExpert, answer_code, check_answers, check_expert
 from april_jax.methods.selftraining import nonfinite_count
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
@@ -70,6 +62,7 @@ __all__ = [
     "APRILState",
     "Proposal",
     "BEST_RULES",
+    "CHAMPION_RULES",
     "CRITERIA",
     "EQUAL_RULES",
     "PROMOTION_RULES",
