@@ -416,24 +416,25 @@ class APRILMethod:
         # is not archived; the query is spent.
         ignored = (code == SKIP) | ((code == EQUAL) & (not tie)) | (code < 0) | (code > SKIP)
         new_arch = jax.tree.map(lambda old, nw: jnp.where(ignored, old, nw), arch, new_arch)
+        def put(outcomes, ranking, outcome):  # the outcome of the row `ranking` adds next
+            i = jnp.minimum(ranking.count, ranking.capacity - 1)
+            room = ~ranking.full & ~ignored
+            return jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
+                                outcomes, outcome)
+
         outcomes = state.outcomes
         if fresh:
-            i = jnp.minimum(arch.ranking.count, arch.ranking.capacity - 1)
-            room = ~arch.ranking.full & ~ignored
-            outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
-                                    outcomes, proposal.champion_outcome)
-        i = jnp.minimum(shown.ranking.count, shown.ranking.capacity - 1)
-        room = ~shown.ranking.full & ~ignored
-        outcomes = jax.tree.map(lambda all_, o: jnp.where(room, all_.at[i].set(o), all_),
-                                outcomes, proposal.outcome)
-        if self.config.best in ("utility", "expected"):
-            if self.config.best == "utility":
-                best = archive_lib.utility_best(new_arch.ranking)
-            else:
-                score = self.expected_scores(new_arch, params, keys_lib.streams(state.key).score)
-                best = archive_lib.scored_best(new_arch.ranking, score)
-            ranking = dataclasses.replace(new_arch.ranking, best=best)
-            new_arch = dataclasses.replace(new_arch, ranking=ranking)
+            outcomes = put(outcomes, arch.ranking, proposal.champion_outcome)
+        outcomes = put(outcomes, shown.ranking, proposal.outcome)
+        best = None
+        if self.config.best == "utility":
+            best = archive_lib.utility_best(new_arch.ranking)
+        elif self.config.best == "expected":
+            score = self.expected_scores(new_arch, params, keys_lib.streams(state.key).score)
+            best = archive_lib.scored_best(new_arch.ranking, score)
+        if best is not None:
+            new_arch = dataclasses.replace(
+                new_arch, ranking=dataclasses.replace(new_arch.ranking, best=best))
         became_best = new_arch.ranking.best != arch.ranking.best
         b = jnp.maximum(new_arch.ranking.best, 0)
         best_outcome = jax.tree.map(lambda all_, o: jnp.where(became_best, all_[b], o),

@@ -330,19 +330,26 @@ def demonstrate(archive: Archive, theta: jax.Array, behaviour: Behaviour,
         (:func:`init_archive` with ``terminal=True``).
     """
     _check_unbatched(archive.ranking, "demonstrate")
+    u, clusters = _commit(archive, behaviour, horizon, "demonstrate")
+    return Archive(ranking=add(archive.ranking, u, new_wins, C, config, tie),
+                   theta=_put_theta(archive, theta), clusters=clusters)
+
+
+def _commit(archive: Archive, behaviour: Behaviour, horizon, where: str):
+    """The trajectory's vector in the archive's layout, and the clusters it extends."""
     committed = commit(archive.clusters, behaviour)
     u = committed.u
     if archive.ranking.dim == archive.clusters.capacity + 1:
         if horizon is None:
-            raise ValueError("demonstrate: an archive with a terminal cluster needs the horizon")
+            raise ValueError(f"{where}: an archive with a terminal cluster needs the horizon")
         u = with_terminal(u, behaviour.n_valid, horizon, archive.clusters.capacity)
+    return u, committed.clusters
+
+
+def _put_theta(archive: Archive, theta: jax.Array) -> jax.Array:
+    """``archive.theta`` with ``theta`` in the next vector's row (unchanged when full)."""
     i = jnp.minimum(archive.ranking.count, archive.ranking.capacity - 1)
-    room = ~archive.ranking.full
-    return Archive(
-        ranking=add(archive.ranking, u, new_wins, C, config, tie),
-        theta=jnp.where(room, archive.theta.at[i].set(theta), archive.theta),
-        clusters=committed.clusters,
-    )
+    return jnp.where(~archive.ranking.full, archive.theta.at[i].set(theta), archive.theta)
 
 
 def redemonstrate_best(archive: Archive, behaviour: Behaviour,
@@ -363,21 +370,15 @@ def redemonstrate_best(archive: Archive, behaviour: Behaviour,
       horizon: T, needed with a terminal cluster (:func:`demonstrate`).
     """
     _check_unbatched(archive.ranking, "redemonstrate_best")
-    committed = commit(archive.clusters, behaviour)
-    u = committed.u
+    u, clusters = _commit(archive, behaviour, horizon, "redemonstrate_best")
     r = archive.ranking
-    if r.dim == archive.clusters.capacity + 1:
-        if horizon is None:
-            raise ValueError("redemonstrate_best: an archive with a terminal cluster needs the "
-                             "horizon")
-        u = with_terminal(u, behaviour.n_valid, horizon, archive.clusters.capacity)
     i = jnp.minimum(r.count, r.capacity - 1)
     room = ~r.full
     ranking = dataclasses.replace(
         r, u=jnp.where(room, r.u.at[i].set(u), r.u), count=jnp.where(room, r.count + 1, r.count),
         best=jnp.where(room, i, r.best).astype(jnp.int32))
-    theta = jnp.where(room, archive.theta.at[i].set(archive.best_theta), archive.theta)
-    return Archive(ranking=ranking, theta=theta, clusters=committed.clusters)
+    return Archive(ranking=ranking, theta=_put_theta(archive, archive.best_theta),
+                   clusters=clusters)
 
 
 __all__ = ["Archive", "Ranking", "add", "demonstrate", "init_archive", "init_ranking",

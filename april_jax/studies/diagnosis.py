@@ -292,11 +292,9 @@ def read(folder: str) -> dict[str, dict[str, np.ndarray]]:
     """
     import csv
 
-    from april_jax.studies.report import open_text
+    from april_jax.studies.report import open_text, results_file
 
-    plain = os.path.join(folder, "diagnosis.csv")
-    path = plain if os.path.exists(plain) or not os.path.exists(plain + ".gz") else plain + ".gz"
-    with open_text(path) as f:
+    with open_text(results_file(folder, "diagnosis.csv")) as f:
         rows = list(csv.DictReader(f))
     out: dict[str, dict[str, np.ndarray]] = {}
     for setting in dict.fromkeys(r["setting"] for r in rows):

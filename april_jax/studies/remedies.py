@@ -250,7 +250,9 @@ def main(argv=None) -> int:
 
     use_compile_cache()
     os.makedirs(args.out, exist_ok=True)
-    have = os.path.exists(os.path.join(args.out, "diagnosis.csv"))
+    from april_jax.studies.report import results_file
+
+    have = os.path.exists(results_file(args.out, "diagnosis.csv"))  # or its compressed copy
     results = diagnosis.read(args.out) if args.resume and have else {}
     t_all = time.perf_counter()
     for text, env, params, expert in parsed:

@@ -166,10 +166,11 @@ def open_text(path: str):
     return open(path, encoding="utf-8", newline="")
 
 
-def results_file(folder: str) -> str:
-    """A results folder's tidy CSV: ``results.csv``, else ``results.csv.gz`` if only that is
-    there (the compressed copy the repository holds; a fresh run's results.csv wins)."""
-    plain = os.path.join(folder, "results.csv")
+def results_file(folder: str, name: str = "results.csv") -> str:
+    """A results folder's CSV ``name`` (its tidy ``results.csv`` by default), else
+    ``name.gz`` if only that is there (the compressed copy the repository holds; a fresh
+    run's plain file wins)."""
+    plain = os.path.join(folder, name)
     packed = plain + ".gz"
     return packed if not os.path.exists(plain) and os.path.exists(packed) else plain
 
