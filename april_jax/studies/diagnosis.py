@@ -1,7 +1,8 @@
 """Why more answers can hurt: the champion's shown value, wrong promotions, their survival.
 
     python benchmarks/studies/diagnosis.py [--runs 21] [--iterations 40] [--seed 0]
-        [--settings "cancer 0.1" "mountain_car flip=0.2" ...] [--out results/diagnosis]
+        [--settings "cancer 0.1" "mountain_car flip=0.2" "swarm dispersion" ...]
+        [--out results/diagnosis]
 
 APRIL's best policy is the last winner, judged on the one trajectory the
 expert saw (docs/design.md §4). This study drives the paper's loop query by
@@ -51,7 +52,7 @@ from april_jax.core.keys import streams
 from april_jax.core.rollout import rollout_jit
 from april_jax.methods.experts import YES, EmulatedExpert
 
-__all__ = ["SETTINGS", "COLUMNS", "parse_setting", "diagnose", "classify", "survival",
+__all__ = ["SETTINGS", "COLUMNS", "parse_setting", "capacity_for", "diagnose", "classify", "survival",
            "summary_table", "read", "write", "tables", "run_arguments", "check_run_arguments",
            "main"]
 
@@ -61,11 +62,15 @@ SETTINGS = ("cancer 0", "cancer 0.05", "cancer 0.1", "cancer 0.2", "cancer flip=
 
 
 def parse_setting(text: str):
-    """``ENV [σ] [TEACHER]`` → ``(env, params, expert or None)``.
+    """``ENV [σ] [TARGET] [TEACHER]`` → ``(env, params, expert or None)``.
+
+    ``TARGET`` is the swarm's collective criterion (``aggregation``, the
+    default, or ``dispersion``); the other envs have none.
 
     Raises:
       ValueError: an env other than cancer, mountain_car or swarm; a σ on an
-        env without dynamics noise or outside [0, 1]; a teacher's bad text.
+        env without dynamics noise or outside [0, 1]; a target on an env
+        other than the swarm; a teacher's bad text.
     """
     import envs
     from april_jax.methods import experts
@@ -74,7 +79,15 @@ def parse_setting(text: str):
     if not words or words[0] not in ("cancer", "mountain_car", "swarm"):
         raise ValueError(f"diagnosis: a setting starts with cancer, mountain_car or swarm, got {text!r}")
     name, rest = words[0], words[1:]
-    options = {"target": "aggregation"} if name == "swarm" else {}
+    options = {}
+    if name == "swarm":
+        from envs.swarm import TARGETS
+
+        targets = [w for w in rest if w in TARGETS]
+        if len(targets) > 1:
+            raise ValueError(f"diagnosis: one swarm target at most, got {text!r}")
+        options["target"] = targets[0] if targets else "aggregation"
+        rest = [w for w in rest if w not in TARGETS]
     env, params = envs.make(name, **options)
     expert = None
     for w in rest:
@@ -89,6 +102,15 @@ def parse_setting(text: str):
             raise ValueError(f"diagnosis: the noise σ must be in [0, 1], got {noise} in {text!r}")
         params = dataclasses.replace(params, noise_std=noise)
     return env, params, expert
+
+
+def capacity_for(env) -> int | None:
+    """The cluster buffer K_max a study of ``env`` uses: the swarm study's
+    :data:`~april_jax.studies.paper.SWARM_CAPACITY` for the swarm (its pooled
+    vectors outgrow the default), ``None`` (the default, 128) otherwise."""
+    from april_jax.studies import paper
+
+    return paper.SWARM_CAPACITY if env.name == "swarm" else None
 
 
 def _direction(env) -> tuple[bool, float]:
@@ -120,7 +142,7 @@ def _expected(env, method, params):
 
 
 def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queries: int = 40,
-             seed: int = 0, budget: int = 200,
+             seed: int = 0, budget: int = 200, capacity: int | None = None,
              options: dict | None = None) -> dict[str, np.ndarray]:
     """Drive APRIL query by query and record the champion's story.
 
@@ -133,6 +155,7 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
       queries: queries T >= 1.
       seed: the study's seed.
       budget: the self-training budget.
+      capacity: the cluster buffer K_max (default 128; :func:`capacity_for`).
       options: APRIL's configuration beyond the paper's, by field name
         (:class:`~april_jax.methods.loop.APRILConfig`; issue 28's remedies).
 
@@ -157,7 +180,7 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
     check_int("queries", queries, 1, "diagnose")
     _direction(env)  # before anything compiles
     method = paper.make_method("april", env, queries, budget=budget, expert=expert,
-                               options=options)
+                               capacity=capacity, options=options)
     truthful = EmulatedExpert(env)
     state = method.init(jax.random.key(seed), params, runs)
     expected = _expected(env, method, params)
@@ -392,7 +415,8 @@ def main(argv=None) -> int:
     for text, env, params, expert in parsed:
         t0 = time.perf_counter()
         results[text] = diagnose(env, params, expert=expert, runs=args.runs,
-                                 queries=args.iterations, seed=args.seed, budget=args.budget)
+                                 queries=args.iterations, seed=args.seed, budget=args.budget,
+                                 capacity=capacity_for(env))
         print(f"\n## {text} ({args.runs} runs, {time.perf_counter() - t0:.0f} s)\n")
         print(summary_table(results[text], at), flush=True)
         write(os.path.join(args.out, "diagnosis.csv"), results)

@@ -63,10 +63,13 @@ GRID = {
     "cancer flip=0.2": _FLIPS,
     "cancer beta=0.1,eps=0.1,equal=0.05": _FLIPS,
     "mountain_car beta=20,eps=0.1,equal=10": _FLIPS,
+    "swarm aggregation": _FLIPS,
+    "swarm dispersion": _FLIPS,
 }
 """Issue 28's grid (``--grid``): setting → variants, the most telling settings first. The
 B-Pref mixes are those of docs/robustness.md's pilots (Boltzmann, 10 % mistakes, "equal"
-within a band); a fresh champion only differs from a stored one under noisy dynamics."""
+within a band); a fresh champion only differs from a stored one under noisy dynamics (the
+swarm's are deterministic: its two targets measure what each rule costs a perfect expert)."""
 
 _SEP = " / "
 
@@ -264,7 +267,8 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             results[label] = diagnosis.diagnose(
                 env, params, expert=expert, runs=args.runs, queries=args.iterations,
-                seed=args.seed, budget=args.budget, options=VARIANTS[variant])
+                seed=args.seed, budget=args.budget, capacity=diagnosis.capacity_for(env),
+                options=VARIANTS[variant])
             diagnosis.write(os.path.join(args.out, "diagnosis.csv"), results)
             print(f"{label}: {args.runs} runs in {time.perf_counter() - t0:.0f} s", flush=True)
         marks = [a for a in args.at if a <= args.iterations]

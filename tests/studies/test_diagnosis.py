@@ -63,8 +63,19 @@ def test_a_bad_setting_is_named():
         diagnosis.parse_setting("reach 0.1")
     with pytest.raises(ValueError, match="no dynamics noise"):
         diagnosis.parse_setting("mountain_car 0.1")
+    with pytest.raises(ValueError, match="one swarm target at most"):
+        diagnosis.parse_setting("swarm dispersion aggregation")
     with pytest.raises(ValueError, match="needs score"):
         diagnosis.diagnose(Reach(), PARAMS, runs=1, queries=1)
+
+
+def test_a_swarm_setting_names_its_target_and_gets_the_swarm_studys_buffer():
+    for text, target in (("swarm", "aggregation"), ("swarm dispersion", "dispersion")):
+        env, _, expert = diagnosis.parse_setting(text)
+        assert (env.name, env.target, expert) == ("swarm", target, None)
+        assert diagnosis.capacity_for(env) == studies.SWARM_CAPACITY == 256
+    env, _, _ = diagnosis.parse_setting("cancer 0.1")
+    assert diagnosis.capacity_for(env) is None
 
 
 def test_its_csv_reads_back_and_renders_as_a_generated_block(tmp_path):
