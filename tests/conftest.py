@@ -35,3 +35,43 @@ def _release_compiled_programs():
     """
     yield
     jax.clear_caches()
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject's addopts): one worker per CPU core, at most one per 4 GiB of memory.
+
+    The suite is compile-bound and XLA compiles one program on one core, so a
+    second worker on a 2-core CPU nearly halves its wall time; ``--dist
+    loadfile`` keeps each module on one worker, so a module's tests still share
+    the programs it compiled. A worker peaks near 2 GiB (the browser and
+    two-device subprocess tests beside it), hence the memory bound.
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    try:
+        memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        memory = 0
+    by_memory = max(1, memory // (4 << 30)) if memory else cores
+    return max(1, min(cores, by_memory))
+
+
+# The modules of the longest total time, measured with ``--durations`` (longest first). Under
+# ``-n auto --dist loadfile`` a worker takes the next module as it frees up, so starting with
+# these keeps one long module from running alone at the end (longest-processing-time first);
+# a module not named keeps its place after them.
+_LONGEST_FIRST = (
+    "person/test_interactive.py", "methods/test_loop.py", "ranking/test_ranksvm.py",
+    "envs/test_swarm.py", "test_scale.py", "methods/test_teachers.py", "tools/test_golden.py",
+    "test_docs.py", "methods/test_remedies.py", "ranking/test_criteria.py", "benchmarks/test_fig1.py",
+    "core/test_keys.py", "envs/test_adapters.py", "person/test_web.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    here = os.path.dirname(os.path.abspath(__file__))
+
+    def rank(item):
+        rel = os.path.relpath(str(item.path), here).replace(os.sep, "/")
+        return _LONGEST_FIRST.index(rel) if rel in _LONGEST_FIRST else len(_LONGEST_FIRST)
+
+    items.sort(key=rank)  # stable: a module's tests keep their order
