@@ -58,7 +58,8 @@ __all__ = ["SETTINGS", "COLUMNS", "parse_setting", "capacity_for", "diagnose", "
 
 SETTINGS = ("cancer 0", "cancer 0.05", "cancer 0.1", "cancer 0.2", "cancer flip=0.1",
             "mountain_car", "mountain_car flip=0.1", "mountain_car flip=0.2")
-"""The default settings: ``ENV [σ] [TEACHER]`` (a teacher as ``april run --expert`` reads it)."""
+"""The default settings: ``ENV [σ] [TARGET] [TEACHER]`` (:func:`parse_setting`; a teacher as
+``april run --expert`` reads it)."""
 
 
 def parse_setting(text: str):

@@ -5,7 +5,7 @@
         [--variants paper expected evidence expected+evidence fresh ...] [--grid]
         [--out results/remedies] [--resume]
 
-Each setting (``ENV [σ] [TEACHER]``, as :mod:`april_jax.studies.diagnosis` reads
+Each setting (``ENV [σ] [TARGET] [TEACHER]``, as :mod:`april_jax.studies.diagnosis` reads
 it) runs under each variant of :data:`VARIANTS`, an
 :class:`~april_jax.methods.loop.APRILConfig` beside the paper's, with the same
 seed, so run r of every variant starts from the same key: the differences
