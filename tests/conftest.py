@@ -41,10 +41,11 @@ def pytest_xdist_auto_num_workers(config):
     """``-n auto`` (pyproject's addopts): one worker per CPU core, at most one per 4 GiB of memory.
 
     The suite is compile-bound and XLA compiles one program on one core, so a
-    second worker on a 2-core CPU nearly halves its wall time; ``--dist
-    loadfile`` keeps each module on one worker, so a module's tests still share
-    the programs it compiled. A worker peaks near 2 GiB (the browser and
-    two-device subprocess tests beside it), hence the memory bound.
+    second worker on a 2-core CPU shortens it (1.4x measured, docs/benchmarks.md);
+    ``--dist loadfile`` keeps each module on one worker, so a module's tests
+    still share the programs it compiled. A worker's resident memory reached
+    3.8 GB in that run (subprocesses and the browser beside it), hence the
+    memory bound.
     """
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     try:

@@ -79,16 +79,18 @@ def parse_setting(text: str):
     words = text.split()
     if not words or words[0] not in ("cancer", "mountain_car", "swarm"):
         raise ValueError(f"diagnosis: a setting starts with cancer, mountain_car or swarm, got {text!r}")
-    name, rest = words[0], words[1:]
-    options = {}
-    if name == "swarm":
-        from envs.swarm import TARGETS
+    from envs.swarm import TARGETS
 
-        targets = [w for w in rest if w in TARGETS]
-        if len(targets) > 1:
-            raise ValueError(f"diagnosis: one swarm target at most, got {text!r}")
+    name, rest = words[0], words[1:]
+    targets = [w for w in rest if w in TARGETS]
+    rest = [w for w in rest if w not in TARGETS]
+    options = {}
+    if targets and name != "swarm":
+        raise ValueError(f"diagnosis: a target ({targets[0]}) applies to the swarm only, got {text!r}")
+    if len(targets) > 1:
+        raise ValueError(f"diagnosis: one swarm target at most, got {text!r}")
+    if name == "swarm":
         options["target"] = targets[0] if targets else "aggregation"
-        rest = [w for w in rest if w not in TARGETS]
     env, params = envs.make(name, **options)
     expert = None
     for w in rest:
@@ -156,7 +158,7 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
       queries: queries T >= 1.
       seed: the study's seed.
       budget: the self-training budget.
-      capacity: the cluster buffer K_max (default 128; :func:`capacity_for`).
+      capacity: the cluster buffer K_max (default :func:`capacity_for` ``(env)``).
       options: APRIL's configuration beyond the paper's, by field name
         (:class:`~april_jax.methods.loop.APRILConfig`; issue 28's remedies).
 
@@ -181,7 +183,8 @@ def diagnose(env: Any, params: Any, *, expert: Any = None, runs: int = 21, queri
     check_int("queries", queries, 1, "diagnose")
     _direction(env)  # before anything compiles
     method = paper.make_method("april", env, queries, budget=budget, expert=expert,
-                               capacity=capacity, options=options)
+                               capacity=capacity_for(env) if capacity is None else capacity,
+                               options=options)
     truthful = EmulatedExpert(env)
     state = method.init(jax.random.key(seed), params, runs)
     expected = _expected(env, method, params)
@@ -416,8 +419,7 @@ def main(argv=None) -> int:
     for text, env, params, expert in parsed:
         t0 = time.perf_counter()
         results[text] = diagnose(env, params, expert=expert, runs=args.runs,
-                                 queries=args.iterations, seed=args.seed, budget=args.budget,
-                                 capacity=capacity_for(env))
+                                 queries=args.iterations, seed=args.seed, budget=args.budget)
         print(f"\n## {text} ({args.runs} runs, {time.perf_counter() - t0:.0f} s)\n")
         print(summary_table(results[text], at), flush=True)
         write(os.path.join(args.out, "diagnosis.csv"), results)

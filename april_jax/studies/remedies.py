@@ -267,8 +267,7 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             results[label] = diagnosis.diagnose(
                 env, params, expert=expert, runs=args.runs, queries=args.iterations,
-                seed=args.seed, budget=args.budget, capacity=diagnosis.capacity_for(env),
-                options=VARIANTS[variant])
+                seed=args.seed, budget=args.budget, options=VARIANTS[variant])
             diagnosis.write(os.path.join(args.out, "diagnosis.csv"), results)
             print(f"{label}: {args.runs} runs in {time.perf_counter() - t0:.0f} s", flush=True)
         marks = [a for a in args.at if a <= args.iterations]

@@ -65,6 +65,8 @@ def test_a_bad_setting_is_named():
         diagnosis.parse_setting("mountain_car 0.1")
     with pytest.raises(ValueError, match="one swarm target at most"):
         diagnosis.parse_setting("swarm dispersion aggregation")
+    with pytest.raises(ValueError, match="applies to the swarm only"):
+        diagnosis.parse_setting("cancer dispersion")
     with pytest.raises(ValueError, match="needs score"):
         diagnosis.diagnose(Reach(), PARAMS, runs=1, queries=1)
 
