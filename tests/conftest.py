@@ -22,6 +22,53 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 import pytest  # noqa: E402
 
+# ``APRIL_COMPILE_LOG=DIR``: every trace, lowering and XLA compile of the suite, with the test
+# that caused it and whether the persistent cache served it, one JSON line each in
+# DIR/<worker>.jsonl (``python tools/compile_profile.py DIR`` sums them up).
+if os.environ.get("APRIL_COMPILE_LOG"):
+    import json
+    import threading
+
+    from jax import monitoring
+
+    _log_dir = os.environ["APRIL_COMPILE_LOG"]
+    os.makedirs(_log_dir, exist_ok=True)
+    _log = open(os.path.join(_log_dir, os.environ.get("PYTEST_XDIST_WORKER", "main") + ".jsonl"),
+                "a", buffering=1)
+    _now = {"test": "(collection)"}
+    _cache = threading.local()
+    _events = {"/jax/core/compile/jaxpr_trace_duration": "trace",
+               "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower",
+               "/jax/core/compile/backend_compile_duration": "compile"}
+
+    def _on_event(event, **kwargs):
+        if event.startswith("/jax/compilation_cache/cache_"):
+            _cache.last = event.rsplit("_", 1)[-1]        # "hits" or "misses"
+
+    def _on_duration(event, duration, **kwargs):
+        kind = _events.get(event)
+        if kind is None:
+            return
+        row = {"test": _now["test"], "kind": kind, "fun": kwargs.get("fun_name", "?"),
+               "s": round(duration, 4)}
+        if kind == "compile":
+            row["cache"] = getattr(_cache, "last", None)
+            _cache.last = None
+        _log.write(json.dumps(row) + "\n")
+
+    monitoring.register_event_listener(_on_event)
+    monitoring.register_event_duration_secs_listener(_on_duration)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        import time
+
+        _now["test"] = item.nodeid
+        t0 = time.perf_counter()
+        yield
+        _log.write(json.dumps({"test": item.nodeid, "kind": "test",
+                               "s": round(time.perf_counter() - t0, 3)}) + "\n")
+
 
 @pytest.fixture(autouse=True, scope="module")
 def _release_compiled_programs():

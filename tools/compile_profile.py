@@ -1,0 +1,83 @@
+"""Where the test suite's time goes: tracing, lowering and compiling, per module and per program.
+
+    APRIL_COMPILE_LOG=DIR python -m pytest -q ...      # tests/conftest.py writes DIR/*.jsonl
+    python tools/compile_profile.py DIR [--top 25]
+
+Prints markdown tables: for each test module its wall time (the sum of its
+tests' protocols, setup and teardown included) and the seconds spent
+tracing, lowering to StableHLO, compiling with XLA (persistent-cache misses)
+and reading compiled programs back (cache hits), in that process; then the
+programs (by function name) of the largest total compile time, with how many
+times and in how many modules each was compiled. A test's subprocesses (the
+CLI tests) are not in the log: their time is the module's wall time less
+what the log accounts for. Tracing is timed per function, so a nested
+function's tracing is counted in its caller's too: the trace column is an
+upper bound.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import glob
+import json
+import os
+
+
+def read(log_dir: str) -> list[dict]:
+    """Every row of every worker's log in ``log_dir``."""
+    rows = []
+    for path in sorted(glob.glob(os.path.join(log_dir, "*.jsonl"))):
+        with open(path, encoding="utf-8") as f:
+            rows.extend(json.loads(line) for line in f if line.strip())
+    return rows
+
+
+def _module(nodeid: str) -> str:
+    return nodeid.split("::", 1)[0]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("log_dir")
+    ap.add_argument("--top", type=int, default=25)
+    args = ap.parse_args(argv)
+    rows = read(args.log_dir)
+    if not rows:
+        raise SystemExit(f"compile_profile: no *.jsonl rows in {args.log_dir}")
+    per = collections.defaultdict(lambda: collections.Counter())
+    for r in rows:
+        m, kind = _module(r["test"]), r["kind"]
+        key = {"compile": "hit" if r.get("cache") == "hits" else "compile"}.get(kind, kind)
+        per[m][key] += r["s"]
+        if key == "compile":
+            per[m]["programs"] += 1
+    total = collections.Counter()
+    for c in per.values():
+        total.update(c)
+    print("| module | wall (s) | trace (s) | lower (s) | compile (s) | programs compiled | "
+          "cache reads (s) | rest (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for m, c in sorted(per.items(), key=lambda kv: -kv[1]["test"]):
+        rest = c["test"] - c["trace"] - c["lower"] - c["compile"] - c["hit"]
+        print(f"| {m} | {c['test']:.0f} | {c['trace']:.0f} | {c['lower']:.0f} | {c['compile']:.0f} | "
+              f"{c['programs']:.0f} | {c['hit']:.0f} | {rest:.0f} |")
+    rest = total["test"] - total["trace"] - total["lower"] - total["compile"] - total["hit"]
+    print(f"| **all** | {total['test']:.0f} | {total['trace']:.0f} | {total['lower']:.0f} | "
+          f"{total['compile']:.0f} | {total['programs']:.0f} | {total['hit']:.0f} | {rest:.0f} |")
+
+    progs = collections.defaultdict(lambda: [0.0, 0, set()])
+    for r in rows:
+        if r["kind"] == "compile" and r.get("cache") != "hits":
+            p = progs[r["fun"]]
+            p[0] += r["s"]
+            p[1] += 1
+            p[2].add(_module(r["test"]))
+    print("\n| program | compile (s) | compiles | modules |\n|---|---:|---:|---:|")
+    for fun, (s, n, mods) in sorted(progs.items(), key=lambda kv: -kv[1][0])[:args.top]:
+        print(f"| `{fun}` | {s:.0f} | {n} | {len(mods)} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
