@@ -1,14 +1,15 @@
 """Where the test suite's time goes: tracing, lowering and compiling, per module and per program.
 
     APRIL_COMPILE_LOG=DIR python -m pytest -q ...      # tests/conftest.py writes DIR/*.jsonl
-    python tools/compile_profile.py DIR [--top 25]
+    python tools/compile_profile.py DIR [--top 25] [--tests 15]
 
 Prints markdown tables: for each test module its wall time (the sum of its
 tests' protocols, setup and teardown included) and the seconds spent
 tracing, lowering to StableHLO, compiling with XLA (persistent-cache misses)
 and reading compiled programs back (cache hits), in that process; then the
 programs (by function name) of the largest total compile time, with how many
-times and in how many modules each was compiled. A test's subprocesses (the
+times and in how many modules each was compiled; then the tests of the
+longest wall time, with their compile time. A test's subprocesses (the
 CLI tests) are not in the log: their time is the module's wall time less
 what the log accounts for. Tracing is timed per function, so a nested
 function's tracing is counted in its caller's too: the trace column is an
@@ -40,7 +41,8 @@ def _module(nodeid: str) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log_dir")
-    ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--top", type=int, default=25, help="programs to list")
+    ap.add_argument("--tests", type=int, default=15, help="tests to list")
     args = ap.parse_args(argv)
     rows = read(args.log_dir)
     if not rows:
@@ -76,6 +78,17 @@ def main(argv=None) -> int:
     print("\n| program | compile (s) | compiles | modules |\n|---|---:|---:|---:|")
     for fun, (s, n, mods) in sorted(progs.items(), key=lambda kv: -kv[1][0])[:args.top]:
         print(f"| `{fun}` | {s:.0f} | {n} | {len(mods)} |")
+    tests = collections.defaultdict(collections.Counter)
+    for r in rows:
+        kind = r["kind"]
+        if kind == "compile":
+            kind = "hit" if r.get("cache") == "hits" else "compile"
+        tests[r["test"]][kind] += r["s"]
+        if kind == "compile":
+            tests[r["test"]]["programs"] += 1
+    print("\n| test | wall (s) | compile (s) | programs compiled |\n|---|---:|---:|---:|")
+    for test, c in sorted(tests.items(), key=lambda kv: -kv[1]["test"])[:args.tests]:
+        print(f"| `{test}` | {c['test']:.0f} | {c['compile']:.0f} | {c['programs']:.0f} |")
     return 0
 
 

@@ -566,8 +566,13 @@ def _l1_pool(rng, n, dim):
     return s / np.abs(s).sum(1, keepdims=True)
 
 
-def _active_archive(rng, dim, t, capacity, duplicate=False, contradict=False):
-    """An archive built as Fig. 1 builds it: each new point against the best so far."""
+def _active_archive(rng, dim, t, capacity, duplicate=False, contradict=False, pad_dim=None):
+    """An archive built as Fig. 1 builds it: each new point against the best so far.
+
+    ``pad_dim``: embed the rows, the pool and the best in that many coordinates
+    (the extra ones zero, as the loop pads behaviour vectors), so that problems
+    of several sizes share one compiled program.
+    """
     w_star = rng.standard_normal(dim)
     pool = _l1_pool(rng, 400, dim)
     best, rows = 0, []
@@ -580,8 +585,16 @@ def _active_archive(rng, dim, t, capacity, duplicate=False, contradict=False):
         rows[-1] = rows[0]  # the same constraint twice
     if contradict:
         rows[-2] = -rows[1]  # a ≻ b and b ≻ a
-    archive, mask = pad(rows, capacity, dim, rng=rng, garbage=np.nan)
+    width = dim if pad_dim is None else pad_dim
+    archive, mask = pad(rows, capacity, width, rng=rng, garbage=np.nan)
+    pool = np.pad(pool, ((0, 0), (0, width - dim)))
     return archive, mask, pool, pool[best]
+
+
+# Every case of the reference test in one (capacity, dimension): the largest case's t + 3
+# rows and its dim (the solver's masked rows and zero coordinates are the loop's own padding),
+# so the four cases compile the solver's programs once instead of four times.
+_PATH_CAPACITY, _PATH_DIM = 43, 50
 
 
 @pytest.mark.parametrize("dim,t,duplicate,contradict", [
@@ -591,7 +604,9 @@ def test_path_warm_start_matches_the_reference(dim, t, duplicate, contradict):
     """warm="path" gives the augmented problems' optimum (cvxpy), converged, and
     the same values as the FISTA warm start; it needs far fewer FISTA steps."""
     rng = np.random.default_rng(100 + dim + t)
-    archive, amask, pool, u_best = _active_archive(rng, dim, t, t + 3, duplicate, contradict)
+    assert t + 3 <= _PATH_CAPACITY and dim <= _PATH_DIM
+    archive, amask, pool, u_best = _active_archive(rng, dim, t, _PATH_CAPACITY, duplicate,
+                                                   contradict, pad_dim=_PATH_DIM)
     arch = ranksvm.solve(archive, amask)
     cands = pool[rng.choice(len(pool), 40, replace=False)]
     cands[0] = u_best  # d = 0: the new constraint's hinge is constant, β = C
@@ -619,9 +634,10 @@ def test_path_warm_start_single_pair_and_fallbacks():
     """solve_pair(warm="path") equals solve_pairs's; a cold archive (alpha None)
     and a path capped at one step still converge to the optimum."""
     rng = np.random.default_rng(7)
-    archive, amask, pool, u_best = _active_archive(rng, 20, 15, 16)
+    # The reference test's shapes: its solve and solve_pairs(warm="path") programs serve here too.
+    archive, amask, pool, u_best = _active_archive(rng, 20, 15, _PATH_CAPACITY, pad_dim=_PATH_DIM)
     arch = ranksvm.solve(archive, amask)
-    new = jnp.asarray(pool[:6] - u_best, jnp.float32)
+    new = jnp.asarray(pool[:40] - u_best, jnp.float32)
     many = ranksvm.solve_pairs(archive, amask, arch.alpha, new, warm="path")
     one = jax.vmap(lambda d: ranksvm.solve_pair(archive, amask, arch.alpha, d, warm="path"))(new)
     short = ranksvm.solve_pairs(archive, amask, arch.alpha, new, warm="path",
