@@ -21,15 +21,17 @@ from __future__ import annotations
 import argparse
 import collections
 import glob
+import gzip
 import json
 import os
 
 
 def read(log_dir: str) -> list[dict]:
-    """Every row of every worker's log in ``log_dir``."""
+    """Every row of every worker's log in ``log_dir`` (``*.jsonl``, or gzipped ``*.jsonl.gz``)."""
     rows = []
-    for path in sorted(glob.glob(os.path.join(log_dir, "*.jsonl"))):
-        with open(path, encoding="utf-8") as f:
+    paths = glob.glob(os.path.join(log_dir, "*.jsonl")) + glob.glob(os.path.join(log_dir, "*.jsonl.gz"))
+    for path in sorted(paths):
+        with (gzip.open if path.endswith(".gz") else open)(path, "rt", encoding="utf-8") as f:
             rows.extend(json.loads(line) for line in f if line.strip())
     return rows
 
@@ -46,7 +48,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = read(args.log_dir)
     if not rows:
-        raise SystemExit(f"compile_profile: no *.jsonl rows in {args.log_dir}")
+        raise SystemExit(f"compile_profile: no *.jsonl or *.jsonl.gz rows in {args.log_dir}")
     per = collections.defaultdict(lambda: collections.Counter())
     for r in rows:
         m, kind = _module(r["test"]), r["kind"]

@@ -1,5 +1,6 @@
 """tools/compile_profile.py: the suite's compile log summed per module, program and test."""
 
+import gzip
 import importlib.util
 import json
 import os
@@ -13,7 +14,8 @@ _spec.loader.exec_module(compile_profile)
 
 
 def _write(folder, name, rows):
-    with open(os.path.join(folder, name), "w", encoding="utf-8") as f:
+    with (gzip.open if name.endswith(".gz") else open)(os.path.join(folder, name), "wt",
+                                                        encoding="utf-8") as f:
         f.writelines(json.dumps(r) + "\n" for r in rows)
 
 
@@ -25,7 +27,7 @@ def test_it_sums_each_module_program_and_test_from_every_workers_log(tmp_path, c
         {"test": a, "kind": "compile", "fun": "jit(f)", "s": 30.0, "cache": "misses"},
         {"test": a, "kind": "test", "s": 40.0},
     ])
-    _write(tmp_path, "gw1.jsonl", [
+    _write(tmp_path, "gw1.jsonl.gz", [  # a committed log is gzipped
         {"test": b, "kind": "compile", "fun": "jit(f)", "s": 0.25, "cache": "hits"},
         {"test": b, "kind": "compile", "fun": "jit(g)", "s": 4.0, "cache": None},
         {"test": b, "kind": "test", "s": 10.0},
@@ -42,5 +44,5 @@ def test_it_sums_each_module_program_and_test_from_every_workers_log(tmp_path, c
 
 
 def test_an_empty_folder_is_an_error_that_names_it(tmp_path):
-    with pytest.raises(SystemExit, match="no \\*.jsonl rows in"):
+    with pytest.raises(SystemExit, match="no \\*.jsonl or \\*.jsonl.gz rows in"):
         compile_profile.main([str(tmp_path)])
