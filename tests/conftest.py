@@ -103,15 +103,17 @@ def pytest_xdist_auto_num_workers(config):
     return max(1, min(cores, by_memory))
 
 
-# The modules of the longest total time, measured with ``--durations`` (longest first). Under
+# The modules of the longest total time, longest first, as the suite's compile log measured them
+# (docs/benchmarks.md, "Where the suite's time goes"; test_ranksvm after its shared shapes). Under
 # ``-n auto --dist loadfile`` a worker takes the next module as it frees up, so starting with
 # these keeps one long module from running alone at the end (longest-processing-time first);
 # a module not named keeps its place after them.
 _LONGEST_FIRST = (
-    "person/test_interactive.py", "methods/test_loop.py", "ranking/test_ranksvm.py",
-    "envs/test_swarm.py", "test_scale.py", "methods/test_teachers.py", "tools/test_golden.py",
-    "test_docs.py", "methods/test_remedies.py", "ranking/test_criteria.py", "benchmarks/test_fig1.py",
-    "core/test_keys.py", "envs/test_adapters.py", "person/test_web.py",
+    "person/test_interactive.py", "envs/test_swarm.py", "tools/test_golden.py", "test_scale.py",
+    "methods/test_teachers.py", "ranking/test_criteria.py", "methods/test_loop.py",
+    "methods/test_remedies.py", "test_docs.py", "ranking/test_ranksvm.py", "core/test_keys.py",
+    "benchmarks/test_fig1.py", "envs/test_adapters.py", "ranking/test_ranksvm_scale.py",
+    "person/test_web.py",
 )
 
 
