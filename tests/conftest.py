@@ -33,8 +33,11 @@ if os.environ.get("APRIL_COMPILE_LOG"):
 
     _log_dir = os.environ["APRIL_COMPILE_LOG"]
     os.makedirs(_log_dir, exist_ok=True)
+    import atexit
+
     _log = open(os.path.join(_log_dir, os.environ.get("PYTEST_XDIST_WORKER", "main") + ".jsonl"),
                 "a", buffering=1)
+    atexit.register(_log.close)
     _now = {"test": "(collection)"}
     _cache = threading.local()
     _events = {"/jax/core/compile/jaxpr_trace_duration": "trace",
