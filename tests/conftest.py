@@ -26,15 +26,15 @@ import pytest  # noqa: E402
 # that caused it and whether the persistent cache served it, one JSON line each in
 # DIR/<worker>.jsonl (``python tools/compile_profile.py DIR`` sums them up).
 if os.environ.get("APRIL_COMPILE_LOG"):
+    import atexit
     import json
     import threading
+    import time
 
     from jax import monitoring
 
     _log_dir = os.environ["APRIL_COMPILE_LOG"]
     os.makedirs(_log_dir, exist_ok=True)
-    import atexit
-
     _log = open(os.path.join(_log_dir, os.environ.get("PYTEST_XDIST_WORKER", "main") + ".jsonl"),
                 "a", buffering=1)
     atexit.register(_log.close)
@@ -64,8 +64,6 @@ if os.environ.get("APRIL_COMPILE_LOG"):
 
     @pytest.hookimpl(hookwrapper=True)
     def pytest_runtest_protocol(item, nextitem):
-        import time
-
         _now["test"] = item.nodeid
         t0 = time.perf_counter()
         yield

@@ -40,6 +40,13 @@ def _module(nodeid: str) -> str:
     return nodeid.split("::", 1)[0]
 
 
+def _kind(row: dict) -> str:
+    """trace, lower, compile (a cache miss, or no cache), hit (a cache read) or test."""
+    if row["kind"] == "compile" and row.get("cache") == "hits":
+        return "hit"
+    return row["kind"]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log_dir")
@@ -49,45 +56,36 @@ def main(argv=None) -> int:
     rows = read(args.log_dir)
     if not rows:
         raise SystemExit(f"compile_profile: no *.jsonl or *.jsonl.gz rows in {args.log_dir}")
-    per = collections.defaultdict(lambda: collections.Counter())
-    for r in rows:
-        m, kind = _module(r["test"]), r["kind"]
-        key = {"compile": "hit" if r.get("cache") == "hits" else "compile"}.get(kind, kind)
-        per[m][key] += r["s"]
-        if key == "compile":
-            per[m]["programs"] += 1
-    total = collections.Counter()
-    for c in per.values():
-        total.update(c)
-    print("| module | wall (s) | trace (s) | lower (s) | compile (s) | programs compiled | "
-          "cache reads (s) | rest (s) |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for m, c in sorted(per.items(), key=lambda kv: -kv[1]["test"]):
-        rest = c["test"] - c["trace"] - c["lower"] - c["compile"] - c["hit"]
-        print(f"| {m} | {c['test']:.0f} | {c['trace']:.0f} | {c['lower']:.0f} | {c['compile']:.0f} | "
-              f"{c['programs']:.0f} | {c['hit']:.0f} | {rest:.0f} |")
-    rest = total["test"] - total["trace"] - total["lower"] - total["compile"] - total["hit"]
-    print(f"| **all** | {total['test']:.0f} | {total['trace']:.0f} | {total['lower']:.0f} | "
-          f"{total['compile']:.0f} | {total['programs']:.0f} | {total['hit']:.0f} | {rest:.0f} |")
-
+    tests = collections.defaultdict(collections.Counter)
     progs = collections.defaultdict(lambda: [0.0, 0, set()])
     for r in rows:
-        if r["kind"] == "compile" and r.get("cache") != "hits":
+        kind = _kind(r)
+        tests[r["test"]][kind] += r["s"]
+        if kind == "compile":
+            tests[r["test"]]["programs"] += 1
             p = progs[r["fun"]]
             p[0] += r["s"]
             p[1] += 1
             p[2].add(_module(r["test"]))
+    modules = collections.defaultdict(collections.Counter)
+    for test, c in tests.items():
+        modules[_module(test)].update(c)
+    total = sum(modules.values(), collections.Counter())
+
+    def row(name, c):
+        rest = c["test"] - c["trace"] - c["lower"] - c["compile"] - c["hit"]
+        return (f"| {name} | {c['test']:.0f} | {c['trace']:.0f} | {c['lower']:.0f} | "
+                f"{c['compile']:.0f} | {c['programs']:.0f} | {c['hit']:.0f} | {rest:.0f} |")
+
+    print("| module | wall (s) | trace (s) | lower (s) | compile (s) | programs compiled | "
+          "cache reads (s) | rest (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for m, c in sorted(modules.items(), key=lambda kv: -kv[1]["test"]):
+        print(row(m, c))
+    print(row("**all**", total))
     print("\n| program | compile (s) | compiles | modules |\n|---|---:|---:|---:|")
-    for fun, (s, n, mods) in sorted(progs.items(), key=lambda kv: -kv[1][0])[:args.top]:
-        print(f"| `{fun}` | {s:.0f} | {n} | {len(mods)} |")
-    tests = collections.defaultdict(collections.Counter)
-    for r in rows:
-        kind = r["kind"]
-        if kind == "compile":
-            kind = "hit" if r.get("cache") == "hits" else "compile"
-        tests[r["test"]][kind] += r["s"]
-        if kind == "compile":
-            tests[r["test"]]["programs"] += 1
+    for fun, (sec, n, mods) in sorted(progs.items(), key=lambda kv: -kv[1][0])[:args.top]:
+        print(f"| `{fun}` | {sec:.0f} | {n} | {len(mods)} |")
     print("\n| test | wall (s) | compile (s) | programs compiled |\n|---|---:|---:|---:|")
     for test, c in sorted(tests.items(), key=lambda kv: -kv[1]["test"])[:args.tests]:
         print(f"| `{test}` | {c['test']:.0f} | {c['compile']:.0f} | {c['programs']:.0f} |")

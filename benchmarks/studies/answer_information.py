@@ -11,10 +11,11 @@ answer to the same query carries H(q) bits, so on the same queries 40
 fallible answers tell as much as k = 40 · I(q, p) / H(q) perfect ones. For
 each flip setting of the issue's targets this prints those figures, with q as
 the 101-run study measured it (the share of true "yes"s among its answers,
-under the paper's rule);
-beside it what the perfect expert's runs had reached after k answers (the
-paper's rule, results/remedies101-perfect-*), what the evidence rule reached
-after 40 fallible answers (results/remedies101*) and the target. A heuristic,
+under the paper's rule), beside what the perfect expert's runs had reached
+after k answers (the paper's rule, results/remedies101-perfect-*), what the
+evidence rule reached after 40 fallible answers (results/remedies101*) and
+the target. The results are read from the repository's ``results/``, wherever
+the script runs from. A heuristic,
 not a bound on APRIL: the bits say how much a learner could know, not how
 well it uses them.
 """
@@ -23,11 +24,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 
 import numpy as np
 
 from april_jax.studies import diagnosis
 from april_jax.studies.remedies import value_at
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 # (setting, flip rate, its 101-run results, the perfect expert's results and label, target)
 SETTINGS = [
@@ -69,13 +73,13 @@ def main(argv=None) -> int:
           f"k perfect answers | perfect expert at k | evidence rule at {n} | target at {n} |")
     print("|---|---:|---:|---:|---:|---:|---:|---|---|---|")
     for setting, p, folder, perfect_folder, perfect_label, target in SETTINGS:
-        runs = diagnosis.read(folder)
+        runs = diagnosis.read(os.path.join(_ROOT, folder))
         paper, evidence = runs[f"{setting} / paper"], runs[f"{setting} / evidence"]
         q = float(np.mean(paper["truth_yes"]))
         info = bits(q, p)
         total = n * info
         k = max(1, round(total / entropy(q)))
-        perfect = diagnosis.read(perfect_folder)[f"{perfect_label} / paper"]
+        perfect = diagnosis.read(os.path.join(_ROOT, perfect_folder))[f"{perfect_label} / paper"]
         mc = setting.startswith("mountain_car")
         print(f"| {setting} | {1 - entropy(p):.3f} | {q:.3f} | {info:.3f} | {entropy(q):.3f} | "
               f"{total:.1f} | {k} | {_cell(perfect, k, mc)} | {_cell(evidence, n, mc)} | "
