@@ -27,11 +27,13 @@ EQUAL_RULES = ("skip", "tie")
 skip (the default), or a tie, both orders as RankSVM constraints."""
 
 
-BEST_RULES = ("last_winner", "utility", "expected")
+BEST_RULES = ("last_winner", "utility", "expected", "posterior")
 """Which demonstration is the best (``APRILConfig.best``): the last one the expert
 preferred (the paper, docs/design.md §1), the archived one of highest learned utility,
 or the archived policy of highest learned utility of its *mean* behaviour over fresh
-rollouts (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
+rollouts, the utility the RankSVM's (``"expected"``) or a posterior's that weighs every
+answer under an inferred noise level (``"posterior"``) (issue 28, docs/design.md §1
+"Remedies for a noisy world")."""
 
 CHAMPION_RULES = ("stored", "fresh")
 """What the expert compares a new demonstration with (``APRILConfig.champion``): the best's

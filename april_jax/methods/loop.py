@@ -365,7 +365,7 @@ class APRILMethod:
                         unconverged=es.aux[:, 0], chain=es.chain, key=key,
                         nonfinite=es.aux[:, 1] + bad, **champion)
 
-    def expected_scores(self, arch, params, key):
+    def expected_scores(self, arch, params, key, w=None):
         """The learned utility of each archived policy's mean behaviour (one run).
 
         Every archived θ is rolled out ``best_rollouts`` times with the same
@@ -380,6 +380,8 @@ class APRILMethod:
           arch: one run's archive.
           params: the env's params.
           key: the query's ``score`` stream (:func:`april_jax.core.keys.streams`).
+          w: (D,) the utility weights; None = the RankSVM's (``best="posterior"`` passes
+            the posterior mean of :func:`april_jax.ranking.bayes.fit_temperature`).
 
         Returns:
           (N,) scores, one per archive row (rows ``≥`` the count are scored
@@ -392,7 +394,7 @@ class APRILMethod:
         if self.config.terminal_cluster:
             u = archive_lib.with_terminal(u, beh.n_valid, self.env.horizon(params),
                                           self.config.cluster_capacity)
-        w = archive_lib.weights(arch.ranking)
+        w = archive_lib.weights(arch.ranking) if w is None else w
         return jnp.mean(u[..., :arch.ranking.dim] @ w, axis=-1)
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
@@ -429,8 +431,10 @@ class APRILMethod:
         best = None
         if self.config.best == "utility":
             best = archive_lib.utility_best(new_arch.ranking)
-        elif self.config.best == "expected":
-            score = self.expected_scores(new_arch, params, keys_lib.streams(state.key).score)
+        elif self.config.best in ("expected", "posterior"):
+            w = None if self.config.best == "expected" else bayes.fit_temperature(
+                new_arch.ranking)[0].mean
+            score = self.expected_scores(new_arch, params, keys_lib.streams(state.key).score, w)
             best = archive_lib.scored_best(new_arch.ranking, score)
         if best is not None:
             new_arch = dataclasses.replace(

@@ -63,6 +63,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.linalg import solve_triangular
 from jax.scipy.special import erfcx
 
@@ -223,6 +224,67 @@ def laplace(ranking: Ranking, prior_scale=PRIOR_SCALE, temperature=TEMPERATURE,
                    grad_norm=grad_norm, converged=grad_norm <= tol)
 
 
+TEMPERATURES = tuple(float(t) for t in 10.0 ** np.linspace(-3.0, 1.0, 13))
+"""The temperatures s that :func:`fit_temperature` chooses among (σ_p = 1): 10⁻³ to 10, 13
+points, from answers that every fitted margin must satisfy to answers barely above chance."""
+
+
+def log_evidence(posterior: Laplace) -> jax.Array:
+    """(...) Laplace's approximation of the log marginal likelihood of the answers.
+
+    ``log p(answers | σ_p, s) ≈ −ψ(ŵ) − ½ log|B|`` (Rasmussen & Williams, Eq. 3.32, in
+    the margins' space: ψ of Eq. (1) at the MAP and ``B = L Lᵀ`` of Eq. (2)); 0 with no
+    constraint. It compares settings fitted to the same answers: a temperature too low
+    pays in ``ψ`` for an answer the others contradict, one too high in the likelihood
+    of the answers that agree.
+
+    Args:
+      posterior: a :func:`laplace` fit (any batch).
+    Returns:
+      The log evidence, one per fit.
+    """
+    if not isinstance(posterior, Laplace):
+        raise TypeError(f"log_evidence: posterior must be a Laplace (bayes.laplace(ranking)), "
+                        f"got {type(posterior).__name__}")
+    diag = jnp.diagonal(posterior.chol, axis1=-2, axis2=-1)
+    return -posterior.objective - jnp.sum(jnp.log(diag), axis=-1)
+
+
+def fit_temperature(ranking: Ranking, temperatures=TEMPERATURES, prior_scale=PRIOR_SCALE,
+                    newton_steps: int = NEWTON_STEPS) -> tuple[Laplace, jax.Array, jax.Array]:
+    """The Laplace posterior at the temperature the answers make most probable (type-II ML).
+
+    Each temperature s of ``temperatures`` is fitted (:func:`laplace`) and scored by its
+    :func:`log_evidence`; the fit of the highest evidence is returned. The answers' noise is
+    thus inferred from the answers themselves, never set per env: answers that only a
+    large ``‖w‖`` can all satisfy favour a higher temperature, under which a lone answer
+    that contradicts the others is outvoted rather than fitted (issue 28's remedy 1).
+    With no constraint every evidence is 0 and the first temperature is kept (the
+    posterior is then the prior).
+
+    Args:
+      ranking: one run's :class:`~april_jax.ranking.archive.Ranking` (vmap for a batch).
+      temperatures: the candidate temperatures, a non-empty sequence of numbers > 0.
+      prior_scale: σ_p > 0 (only σ_p / s matters to the order of the fits' utilities).
+      newton_steps: Newton steps per fit (static, ≥ 1).
+    Returns:
+      ``(posterior, temperature, log_evidence)``: the chosen :class:`Laplace`, its
+      temperature (), and every temperature's log evidence (G,).
+    Raises:
+      TypeError, ValueError: as :func:`laplace`; ``temperatures`` empty or not > 0.
+    """
+    grid = np.asarray(temperatures, dtype=np.float64).reshape(-1)
+    if grid.size == 0 or not np.all(np.isfinite(grid)) or np.any(grid <= 0):
+        raise ValueError(f"fit_temperature: temperatures must be a non-empty sequence of finite "
+                         f"numbers > 0, got {temperatures!r}")
+    newton_steps = _check("fit_temperature", ranking, None, prior_scale, 1.0, newton_steps)
+    temps = jnp.asarray(grid, jnp.float32)
+    fits = jax.vmap(lambda s: laplace(ranking, prior_scale, s, newton_steps))(temps)
+    ev = log_evidence(fits)
+    i = jnp.argmax(ev)
+    return jax.tree.map(lambda x: x[i], fits), temps[i], ev
+
+
 class EUBOValue(NamedTuple):
     """EUBO of candidates with what it is made of (leading axes: candidates).
 
@@ -358,4 +420,5 @@ def thompson(ranking: Ranking, candidates: jax.Array, key: jax.Array,
     return jnp.mean(candidates @ w, axis=-1)
 
 
-__all__ = ["EUBOValue", "Laplace", "eubo", "laplace", "thompson"]
+__all__ = ["EUBOValue", "Laplace", "TEMPERATURES", "eubo", "fit_temperature", "laplace",
+           "log_evidence", "thompson"]

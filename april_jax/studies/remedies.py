@@ -46,6 +46,9 @@ VARIANTS = {
     "fresh": {"champion": "fresh"},
     "fresh+expected": {"champion": "fresh", "best": "expected"},
     "fresh+expected+evidence": {"champion": "fresh", "best": "expected", "promotion": "evidence"},
+    "posterior": {"best": "posterior"},
+    "posterior+evidence": {"best": "posterior", "promotion": "evidence"},
+    "fresh+posterior": {"champion": "fresh", "best": "posterior"},
 }
 """The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
 
