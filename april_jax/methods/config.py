@@ -27,13 +27,14 @@ EQUAL_RULES = ("skip", "tie")
 skip (the default), or a tie, both orders as RankSVM constraints."""
 
 
-BEST_RULES = ("last_winner", "utility", "expected", "posterior")
-"""Which demonstration is the best (``APRILConfig.best``): the last one the expert
-preferred (the paper, docs/design.md §1), the archived one of highest learned utility,
-or the archived policy of highest learned utility of its *mean* behaviour over fresh
-rollouts, the utility the RankSVM's (``"expected"``) or a posterior's that weighs every
-answer under an inferred noise level (``"posterior"``) (issue 28, docs/design.md §1
-"Remedies for a noisy world")."""
+BEST_RULES = ("last_winner", "utility", "expected", "posterior", "confident")
+"""Which demonstration is the best (``APRILConfig.best``, :mod:`april_jax.methods.champion`):
+the last one the expert preferred (the paper, docs/design.md §1), the archived one of
+highest learned utility, the archived policy of highest learned utility of its *mean*
+behaviour over fresh rollouts, that utility the RankSVM's (``"expected"``) or a
+posterior's that weighs every answer under an inferred noise level (``"posterior"``), or
+the last winner unless that posterior is confident another policy is better
+(``"confident"``) (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
 
 CHAMPION_RULES = ("stored", "fresh")
 """What the expert compares a new demonstration with (``APRILConfig.champion``): the best's
@@ -114,7 +115,14 @@ class APRILConfig:
         demonstration the expert prefers becomes the best) or ``"utility"``
         (after every answer, the archived demonstration of highest learned
         utility ⟨w, u⟩, :func:`april_jax.ranking.archive.utility_best`, so the
-        RankSVM's soft margin can outvote a single wrong answer).
+        RankSVM's soft margin can outvote a single wrong answer), ``"expected"``,
+        ``"posterior"`` or ``"confident"`` (:data:`BEST_RULES`,
+        :func:`april_jax.methods.champion.choose`: the archived policies' mean
+        behaviour over ``best_rollouts`` fresh rollouts scored by the RankSVM's w, by
+        the mean of the Laplace posterior at the temperature of highest evidence
+        (:func:`april_jax.ranking.bayes.fit_temperature`), or the last winner unless
+        that posterior puts another policy ahead with probability ``≥ 1 −
+        promotion_alpha``).
       equal: what an "equal" answer (:data:`~april_jax.methods.experts.EQUAL`, from a teacher with an
         ``equal`` threshold or a person's ``e``) does: ``"skip"`` (default: no
         constraint, the demonstration is not archived, like a skip) or
@@ -123,7 +131,7 @@ class APRILConfig:
         hinges together are flat while ``|⟨w, u_new − u_best⟩| ≤ 1`` and push
         the utility difference back inside that band; the archive gets room
         for two constraints per query). A skip (:data:`~april_jax.methods.experts.SKIP`) never adds anything.
-      best_rollouts: with ``best="expected"``, the rollouts of each archived
+      best_rollouts: with ``best="expected"`` (or ``"posterior"``, ``"confident"``), the rollouts of each archived
         policy whose mean behaviour vector is scored; None = ``num_trajectories``
         (11 on a stochastic env, 1 on a deterministic one).
       champion: ``"stored"`` (the paper: each new demonstration is compared
@@ -149,7 +157,7 @@ class APRILConfig:
         carry ``answers``, the run's answers so far. Needs an expert the loop
         can ask again (the batched ``step``; :meth:`APRILMethod.update` takes
         the answers as an (R, max_asks) array).
-      promotion_alpha: the evidence rule's α, in (0, 1/2) (0.1).
+      promotion_alpha: the evidence rule's α, and ``best="confident"``'s, in (0, 1/2) (0.1).
       max_asks: the evidence rule's most answers per query, an integer >= 2 (3).
       optimizer: ``"es"`` (the (1+λ)-ES of ``es``, docs/design.md §4) or
         ``"cmaes"`` (the ablation of docs/design.md §4: CMA-ES with its default

@@ -49,6 +49,7 @@ from april_jax.core.es import one_plus_lambda_batch
 from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import check_env, rollout_jit
+from april_jax.methods import champion as champion_lib
 from april_jax.methods import evidence, selftraining
 from april_jax.methods.config import BEST_RULES, CHAMPION_RULES, CRITERIA, EQUAL_RULES, PROMOTION_RULES, APRILConfig
 from april_jax.methods.experts import EQUAL, SKIP, YES, EmulatedExpert, answer_code, check_answers, check_expert
@@ -366,36 +367,22 @@ class APRILMethod:
                         nonfinite=es.aux[:, 1] + bad, **champion)
 
     def expected_scores(self, arch, params, key, w=None):
-        """The learned utility of each archived policy's mean behaviour (one run).
-
-        Every archived θ is rolled out ``best_rollouts`` times with the same
-        keys (common random numbers: the policies meet the same noise), its
-        trajectories placed among the archive's clusters as a self-training
-        candidate's are, and ``⟨w, ū⟩`` taken with the archive's RankSVM
-        solution ``w`` (:func:`april_jax.ranking.archive.weights`) and ``ū``
-        the mean of the trajectories' behaviour vectors (``best="expected"``,
-        docs/design.md §1 "Remedies for a noisy world").
+        """The learned utility ``⟨w, ū⟩`` of each archived policy's mean behaviour ``ū`` over
+        fresh rollouts that share their keys (one run; ``best="expected"``,
+        :func:`april_jax.methods.champion.mean_behaviours`).
 
         Args:
           arch: one run's archive.
           params: the env's params.
           key: the query's ``score`` stream (:func:`april_jax.core.keys.streams`).
-          w: (D,) the utility weights; None = the RankSVM's (``best="posterior"`` passes
-            the posterior mean of :func:`april_jax.ranking.bayes.fit_temperature`).
+          w: (D,) the utility weights; None = the archive's RankSVM solution.
 
         Returns:
           (N,) scores, one per archive row (rows ``≥`` the count are scored
           too, from θ = 0; :func:`~april_jax.ranking.archive.scored_best` masks them).
         """
-        traj = rollout_jit(self.env, self.policy, arch.theta, key, params, self.best_rollouts,
-                           True, None)
-        beh = self._behaviour(arch.clusters, traj.sensorimotor, traj.valid, params, batched=True)
-        u = beh.u
-        if self.config.terminal_cluster:
-            u = archive_lib.with_terminal(u, beh.n_valid, self.env.horizon(params),
-                                          self.config.cluster_capacity)
         w = archive_lib.weights(arch.ranking) if w is None else w
-        return jnp.mean(u[..., :arch.ranking.dim] @ w, axis=-1)
+        return champion_lib.mean_behaviours(self, arch, params, key) @ w
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive
@@ -428,17 +415,8 @@ class APRILMethod:
         if fresh:
             outcomes = put(outcomes, arch.ranking, proposal.champion_outcome)
         outcomes = put(outcomes, shown.ranking, proposal.outcome)
-        best = None
-        if self.config.best == "utility":
-            best = archive_lib.utility_best(new_arch.ranking)
-        elif self.config.best in ("expected", "posterior"):
-            w = None if self.config.best == "expected" else bayes.fit_temperature(
-                new_arch.ranking)[0].mean
-            score = self.expected_scores(new_arch, params, keys_lib.streams(state.key).score, w)
-            best = archive_lib.scored_best(new_arch.ranking, score)
-        if best is not None:
-            new_arch = dataclasses.replace(
-                new_arch, ranking=dataclasses.replace(new_arch.ranking, best=best))
+        new_arch = champion_lib.with_best(new_arch, champion_lib.choose(
+            self, new_arch, params, keys_lib.streams(state.key).score))
         became_best = new_arch.ranking.best != arch.ranking.best
         b = jnp.maximum(new_arch.ranking.best, 0)
         best_outcome = jax.tree.map(lambda all_, o: jnp.where(became_best, all_[b], o),

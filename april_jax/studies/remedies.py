@@ -49,6 +49,8 @@ VARIANTS = {
     "posterior": {"best": "posterior"},
     "posterior+evidence": {"best": "posterior", "promotion": "evidence"},
     "fresh+posterior": {"champion": "fresh", "best": "posterior"},
+    "confident": {"best": "confident"},
+    "fresh+confident": {"champion": "fresh", "best": "confident"},
 }
 """The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
 

@@ -1,0 +1,98 @@
+"""Which archived demonstration is the best after an answer (``APRILConfig.best``).
+
+The paper's best is the last demonstration the expert preferred (docs/design.md §1),
+which the loop's archive already tracks. The other rules re-choose it after every
+answer, among the archived policies:
+
+- ``"utility"``: the stored behaviour of highest ⟨w, u⟩ under the RankSVM's w
+  (:func:`april_jax.ranking.archive.utility_best`).
+- ``"expected"``: the policy whose mean behaviour over fresh rollouts, the same keys
+  for every policy (common random numbers), has the highest ⟨w, ū⟩, w the RankSVM's.
+- ``"posterior"``: the same with w the mean of a Laplace posterior that weighs every
+  answer under the noise level the answers make most probable
+  (:func:`april_jax.ranking.bayes.fit_temperature`): a lone answer the others
+  contradict is outvoted rather than fitted.
+- ``"confident"``: the last winner, unless the posterior of ``"posterior"`` puts
+  another policy ahead of it with probability ``≥ 1 − promotion_alpha``,
+  ``P(⟨w, ū_j − ū_best⟩ > 0) = Φ(m / √v)`` under the Laplace posterior; then that
+  policy (the one of highest posterior mean utility). A "yes" promotes at once, as in
+  the paper, and accumulated answers can dethrone a champion a wrong "yes" put there.
+
+The design and its measurements: docs/design.md §1 "Remedies for a noisy world" and
+docs/robustness.md (issue 28).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from april_jax.core.behaviour import behaviour_batch_unchecked
+from april_jax.core.rollout import rollout_jit
+from april_jax.ranking import archive as archive_lib
+from april_jax.ranking import bayes
+
+__all__ = ["choose", "mean_behaviours", "with_best"]
+
+
+def mean_behaviours(method, arch, params, key) -> jax.Array:
+    """(N, D) each archived policy's mean behaviour vector over fresh rollouts (one run).
+
+    Every archived θ is rolled out ``method.best_rollouts`` times with the same keys
+    (common random numbers) and its trajectories placed among the archive's clusters as
+    a self-training candidate's are; rows ``≥`` the count are rolled out from θ = 0 too
+    (:func:`~april_jax.ranking.archive.scored_best` masks them).
+
+    Args:
+      method: the :class:`~april_jax.methods.loop.APRILMethod`.
+      arch: one run's archive.
+      params: the env's params.
+      key: the query's ``score`` stream (:func:`april_jax.core.keys.streams`).
+    """
+    traj = rollout_jit(method.env, method.policy, arch.theta, key, params, method.best_rollouts,
+                       True, None)
+    beh = behaviour_batch_unchecked(arch.clusters.centres, arch.clusters.count, traj.sensorimotor,
+                                    traj.valid, jnp.float32(method.config.eps),
+                                    private_capacity=method.private_capacity(params), method="fast")
+    u = beh.u
+    if method.config.terminal_cluster:
+        u = archive_lib.with_terminal(u, beh.n_valid, method.env.horizon(params),
+                                      method.config.cluster_capacity)
+    return jnp.mean(u[..., :arch.ranking.dim], axis=-2)
+
+
+def choose(method, arch, params, key) -> jax.Array | None:
+    """() int32 the best row of ``arch`` under ``method.config.best``; None for the paper's
+    rule (the archive's own last winner stands).
+
+    Args:
+      method, arch, params, key: as :func:`mean_behaviours` (``arch`` after the answer).
+    """
+    rule = method.config.best
+    ranking = arch.ranking
+    if rule == "last_winner":
+        return None
+    if rule == "utility":
+        return archive_lib.utility_best(ranking)
+    u = mean_behaviours(method, arch, params, key)
+    if rule == "expected":
+        return archive_lib.scored_best(ranking, u @ archive_lib.weights(ranking))
+    post = bayes.fit_temperature(ranking)[0]
+    top = archive_lib.scored_best(ranking, u @ post.mean)
+    if rule == "posterior":
+        return top
+    b = jnp.maximum(ranking.best, 0)
+    x = u[jnp.maximum(top, 0)] - u[b]
+    sd = jnp.sqrt(post.variance(x))
+    ahead = jax.scipy.stats.norm.cdf((x @ post.mean) / jnp.maximum(sd, 1e-12))
+    overturn = (top >= 0) & (top != ranking.best) & (ahead >= 1.0 - method.config.promotion_alpha)
+    return jnp.where(overturn, top, ranking.best).astype(jnp.int32)
+
+
+def with_best(arch, best):
+    """``arch`` with its ranking's best row set to ``best`` (unchanged for None)."""
+    if best is None:
+        return arch
+    return dataclasses.replace(arch, ranking=dataclasses.replace(arch.ranking, best=best))
