@@ -34,7 +34,12 @@ from april_jax.core.rollout import rollout_jit
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
 
-__all__ = ["choose", "mean_behaviours", "with_best"]
+__all__ = ["BAYES_FACTOR", "choose", "mean_behaviours", "with_best"]
+
+BAYES_FACTOR = 3.0
+"""The posterior's temperature is the lowest whose evidence is within a factor 3 of the
+highest (:func:`april_jax.ranking.bayes.fit_temperature`): a noisier model must be
+supported by the answers beyond "barely worth mentioning" (Jeffreys' scale)."""
 
 
 def mean_behaviours(method, arch, params, key) -> jax.Array:
@@ -79,7 +84,7 @@ def choose(method, arch, params, key) -> jax.Array | None:
     u = mean_behaviours(method, arch, params, key)
     if rule == "expected":
         return archive_lib.scored_best(ranking, u @ archive_lib.weights(ranking))
-    post = bayes.fit_temperature(ranking)[0]
+    post = bayes.fit_temperature(ranking, bayes_factor=BAYES_FACTOR)[0]
     top = archive_lib.scored_best(ranking, u @ post.mean)
     if rule == "posterior":
         return top

@@ -251,11 +251,15 @@ def log_evidence(posterior: Laplace) -> jax.Array:
 
 
 def fit_temperature(ranking: Ranking, temperatures=TEMPERATURES, prior_scale=PRIOR_SCALE,
-                    newton_steps: int = NEWTON_STEPS) -> tuple[Laplace, jax.Array, jax.Array]:
+                    newton_steps: int = NEWTON_STEPS,
+                    bayes_factor: float = 1.0) -> tuple[Laplace, jax.Array, jax.Array]:
     """The Laplace posterior at the temperature the answers make most probable (type-II ML).
 
     Each temperature s of ``temperatures`` is fitted (:func:`laplace`) and scored by its
-    :func:`log_evidence`; the fit of the highest evidence is returned. The answers' noise is
+    :func:`log_evidence`; the fit of the highest evidence is returned, or with
+    ``bayes_factor`` B > 1 the fit of the *lowest* temperature whose evidence is within
+    log B of the highest (the sharpest noise level the answers do not reject by a Bayes
+    factor of B: the expert is trusted until the answers say otherwise). The answers' noise is
     thus inferred from the answers themselves, never set per env: answers that only a
     large ``‖w‖`` can all satisfy favour a higher temperature, under which a lone answer
     that contradicts the others is outvoted rather than fitted (issue 28's remedy 1).
@@ -267,6 +271,7 @@ def fit_temperature(ranking: Ranking, temperatures=TEMPERATURES, prior_scale=PRI
       temperatures: the candidate temperatures, a non-empty sequence of numbers > 0.
       prior_scale: σ_p > 0 (only σ_p / s matters to the order of the fits' utilities).
       newton_steps: Newton steps per fit (static, ≥ 1).
+      bayes_factor: B ≥ 1 (1: the highest evidence).
     Returns:
       ``(posterior, temperature, log_evidence)``: the chosen :class:`Laplace`, its
       temperature (), and every temperature's log evidence (G,).
@@ -278,10 +283,13 @@ def fit_temperature(ranking: Ranking, temperatures=TEMPERATURES, prior_scale=PRI
         raise ValueError(f"fit_temperature: temperatures must be a non-empty sequence of finite "
                          f"numbers > 0, got {temperatures!r}")
     newton_steps = _check("fit_temperature", ranking, None, prior_scale, 1.0, newton_steps)
+    check_real("bayes_factor", bayes_factor, "fit_temperature", low=1.0, high=math.inf,
+               high_open=True)
     temps = jnp.asarray(grid, jnp.float32)
     fits = jax.vmap(lambda s: laplace(ranking, prior_scale, s, newton_steps))(temps)
     ev = log_evidence(fits)
-    i = jnp.argmax(ev)
+    near = ev >= jnp.max(ev) - math.log(bayes_factor)
+    i = jnp.argmin(jnp.where(near, temps, jnp.inf))
     return jax.tree.map(lambda x: x[i], fits), temps[i], ev
 
 

@@ -9,7 +9,8 @@ import pytest
 
 from april_jax.ranking import archive, bayes
 
-_FIT = jax.jit(bayes.fit_temperature)  # the tests' rankings share a few shapes: compiled once each
+# the tests' rankings share a few shapes: compiled once each
+_FIT = jax.jit(bayes.fit_temperature, static_argnames=("bayes_factor",))
 _LAPLACE = jax.jit(bayes.laplace)
 
 
@@ -125,6 +126,28 @@ def test_the_posterior_outvotes_one_wrong_answer():
     assert int(r.best) == 3
     util = u @ np.asarray(_FIT(r)[0].mean, np.float64)
     assert int(np.argmax(util)) == 1 and util[1] > util[3]
+
+
+def test_a_bayes_factor_keeps_the_sharpest_temperature_the_answers_do_not_reject():
+    """With B = 3 the fit is the lowest temperature whose evidence is within log 3 of the
+    highest: never above the argmax's, equal to it when nothing else is that close, and
+    still higher from 20 % flipped answers than from perfect ones (15 paired seeds)."""
+    temps = np.asarray(bayes.TEMPERATURES)
+    picked = {0.0: [], 0.2: []}
+    for seed in range(15):
+        utility = np.random.default_rng(100 + seed).normal(size=8)
+        for flips in picked:
+            r = _ranking(seed, 8, 30, flips=flips, utility=utility)
+            _, t1, ev = _FIT(r)
+            _, t3, _ = _FIT(r, bayes_factor=3.0)
+            ev = np.asarray(ev, np.float64)
+            within = [t for t, e in zip(temps, ev) if e >= ev.max() - np.log(3.0)]
+            assert float(t3) == pytest.approx(min(within), rel=1e-6)
+            assert float(t3) <= float(t1)
+            picked[flips].append(float(t3))
+    assert np.median(picked[0.2]) > 3 * np.median(picked[0.0]), picked
+    with pytest.raises(ValueError, match=r"bayes_factor must be a real number in \[1.0, inf\)"):
+        bayes.fit_temperature(_ranking(0, 3, 3), bayes_factor=0.5)
 
 
 @pytest.mark.parametrize("temps", [(), (0.1, 0.0), (0.1, float("nan")), (-1.0,)])
