@@ -34,7 +34,7 @@ from april_jax.core.rollout import rollout_jit
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
 
-__all__ = ["BAYES_FACTOR", "choose", "mean_behaviours", "with_best"]
+__all__ = ["BAYES_FACTOR", "choose", "mean_behaviours", "posterior", "with_best"]
 
 BAYES_FACTOR = 3.0
 """The posterior's temperature is the lowest whose evidence is within a factor 3 of the
@@ -68,6 +68,23 @@ def mean_behaviours(method, arch, params, key) -> jax.Array:
     return jnp.mean(u[..., :arch.ranking.dim], axis=-2)
 
 
+def posterior(ranking) -> bayes.Laplace:
+    """The Laplace posterior the posterior rules score with (one run).
+
+    Answers that the sharpest fit (the lowest of :data:`april_jax.ranking.bayes.TEMPERATURES`)
+    all satisfy carry no evidence that any is wrong: that fit is used, and in the chain
+    of comparisons against the best its top is the last winner. Otherwise the temperature
+    is :func:`april_jax.ranking.bayes.fit_temperature`'s, with :data:`BAYES_FACTOR`.
+    (Laplace's evidence underestimates sharp posteriors, and in a high-dimensional
+    behaviour space it rises with the temperature even for answers a linear utility
+    explains: measured on mountain car, docs/robustness.md.)
+    """
+    fit, _, _ = bayes.fit_temperature(ranking, bayes_factor=BAYES_FACTOR)
+    sharp = bayes.laplace(ranking, bayes.PRIOR_SCALE, bayes.TEMPERATURES[0])
+    consistent = jnp.all(jnp.where(ranking.mask, ranking.rows() @ sharp.mean > 0, True))
+    return jax.tree.map(lambda a, b: jnp.where(consistent, a, b), sharp, fit)
+
+
 def choose(method, arch, params, key) -> jax.Array | None:
     """() int32 the best row of ``arch`` under ``method.config.best``; None for the paper's
     rule (the archive's own last winner stands).
@@ -84,7 +101,7 @@ def choose(method, arch, params, key) -> jax.Array | None:
     u = mean_behaviours(method, arch, params, key)
     if rule == "expected":
         return archive_lib.scored_best(ranking, u @ archive_lib.weights(ranking))
-    post = bayes.fit_temperature(ranking, bayes_factor=BAYES_FACTOR)[0]
+    post = posterior(ranking)
     top = archive_lib.scored_best(ranking, u @ post.mean)
     if rule == "posterior":
         return top
