@@ -1,0 +1,55 @@
+"""The posterior the best's rules score with (april_jax.methods.champion.posterior): answers
+that agree leave the last winner on top; answers that conflict are weighed at the fitted
+temperature, and a lone wrong one is outvoted."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from april_jax.methods import champion
+from april_jax.ranking import archive, bayes
+
+_POSTERIOR = jax.jit(champion.posterior)
+
+
+def test_answers_that_agree_keep_the_last_winner_on_top():
+    """A perfect expert's chain of answers (a linear utility in 8 dimensions, 20 vectors,
+    10 seeds): every constraint is met and the top stored vector is the last winner."""
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        utility = rng.normal(size=8)
+        r = archive.init_ranking(21, 8)
+        best = None
+        for i in range(20):
+            x = rng.random(8)
+            x /= x.sum()
+            yes = i == 0 or bool(x @ utility > best @ utility)
+            r = archive.add(r, jnp.asarray(x, jnp.float32), jnp.bool_(yes))
+            best = x if yes else best
+        post = _POSTERIOR(r)
+        rows = np.asarray(r.rows(), np.float64)[np.asarray(r.mask)]
+        mean = np.asarray(post.mean, np.float64)
+        assert np.all(rows @ mean > 0), seed
+        util = np.asarray(r.u, np.float64)[: int(r.count)] @ mean
+        assert int(np.argmax(util)) == int(r.best), seed
+
+
+def test_answers_that_conflict_are_weighed_and_one_wrong_answer_is_outvoted():
+    """u1 ≻ u0, u1 ≻ u2 (near u0), then a wrong "yes" for u3 = u0 over u1: no w meets all
+    three, so the temperature is fit_temperature's (Bayes factor 3), and u1 stays on top."""
+    r = archive.init_ranking(5, 3)
+    u = np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0.1], [1.0, 0, 0]])
+    for x, wins in zip(u, (True, True, False, True)):
+        r = archive.add(r, jnp.asarray(x, jnp.float32), jnp.bool_(wins))
+    assert int(r.best) == 3
+    post = _POSTERIOR(r)
+    fit, temp, _ = bayes.fit_temperature(r, bayes_factor=champion.BAYES_FACTOR)
+    assert float(temp) > bayes.TEMPERATURES[0]
+    np.testing.assert_allclose(post.mean, fit.mean, rtol=1e-5, atol=1e-6)  # another program
+    util = u @ np.asarray(post.mean, np.float64)
+    assert int(np.argmax(util)) == 1 and util[1] > util[3]
+
+
+def test_an_empty_ranking_gives_the_prior():
+    post = champion.posterior(archive.init_ranking(4, 3))
+    np.testing.assert_array_equal(post.mean, np.zeros(3))
