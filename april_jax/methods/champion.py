@@ -69,20 +69,9 @@ def mean_behaviours(method, arch, params, key) -> jax.Array:
 
 
 def posterior(ranking) -> bayes.Laplace:
-    """The Laplace posterior the posterior rules score with (one run).
-
-    Answers that the sharpest fit (the lowest of :data:`april_jax.ranking.bayes.TEMPERATURES`)
-    all satisfy carry no evidence that any is wrong: that fit is used, and in the chain
-    of comparisons against the best its top is the last winner. Otherwise the temperature
-    is :func:`april_jax.ranking.bayes.fit_temperature`'s, with :data:`BAYES_FACTOR`.
-    (Laplace's evidence underestimates sharp posteriors, and in a high-dimensional
-    behaviour space it rises with the temperature even for answers a linear utility
-    explains: measured on mountain car, docs/robustness.md.)
-    """
-    fit, _, _ = bayes.fit_temperature(ranking, bayes_factor=BAYES_FACTOR)
-    sharp = bayes.laplace(ranking, bayes.PRIOR_SCALE, bayes.TEMPERATURES[0])
-    consistent = jnp.all(jnp.where(ranking.mask, ranking.rows() @ sharp.mean > 0, True))
-    return jax.tree.map(lambda a, b: jnp.where(consistent, a, b), sharp, fit)
+    """The Laplace posterior the posterior rules score with (one run): the fit of
+    :func:`april_jax.ranking.bayes.fit_temperature` with :data:`BAYES_FACTOR`."""
+    return bayes.fit_temperature(ranking, bayes_factor=BAYES_FACTOR)[0]
 
 
 def choose(method, arch, params, key) -> jax.Array | None:

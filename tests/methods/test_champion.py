@@ -1,6 +1,6 @@
-"""The posterior the best's rules score with (april_jax.methods.champion.posterior): answers
-that agree leave the last winner on top; answers that conflict are weighed at the fitted
-temperature, and a lone wrong one is outvoted."""
+"""The posterior the best's rules score with (april_jax.methods.champion.posterior): a perfect
+expert's answers in a low-dimensional behaviour space leave the last winner on top; answers
+that conflict are weighed at a higher temperature, and a lone wrong one is outvoted."""
 
 import jax
 import jax.numpy as jnp
@@ -14,7 +14,8 @@ _POSTERIOR = jax.jit(champion.posterior)
 
 def test_answers_that_agree_keep_the_last_winner_on_top():
     """A perfect expert's chain of answers (a linear utility in 8 dimensions, 20 vectors,
-    10 seeds): every constraint is met and the top stored vector is the last winner."""
+    10 seeds): the posterior mean meets every constraint, so the top stored vector is the
+    last winner (mountain car's 128 dimensions are another matter: docs/robustness.md)."""
     for seed in range(10):
         rng = np.random.default_rng(seed)
         utility = rng.normal(size=8)
@@ -36,16 +37,15 @@ def test_answers_that_agree_keep_the_last_winner_on_top():
 
 def test_answers_that_conflict_are_weighed_and_one_wrong_answer_is_outvoted():
     """u1 ≻ u0, u1 ≻ u2 (near u0), then a wrong "yes" for u3 = u0 over u1: no w meets all
-    three, so the temperature is fit_temperature's (Bayes factor 3), and u1 stays on top."""
+    three, the fitted temperature is above the sharpest, and u1 stays on top."""
     r = archive.init_ranking(5, 3)
     u = np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0.1], [1.0, 0, 0]])
     for x, wins in zip(u, (True, True, False, True)):
         r = archive.add(r, jnp.asarray(x, jnp.float32), jnp.bool_(wins))
     assert int(r.best) == 3
     post = _POSTERIOR(r)
-    fit, temp, _ = bayes.fit_temperature(r, bayes_factor=champion.BAYES_FACTOR)
+    _, temp, _ = bayes.fit_temperature(r, bayes_factor=champion.BAYES_FACTOR)
     assert float(temp) > bayes.TEMPERATURES[0]
-    np.testing.assert_allclose(post.mean, fit.mean, rtol=1e-5, atol=1e-6)  # another program
     util = u @ np.asarray(post.mean, np.float64)
     assert int(np.argmax(util)) == 1 and util[1] > util[3]
 

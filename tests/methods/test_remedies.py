@@ -14,9 +14,9 @@ from april_jax.core.behaviour import behaviour
 from april_jax.core.es import ESConfig
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import rollout_jit
+from april_jax.methods import champion
 from april_jax.methods.experts import NO, SKIP, YES, NoisyExpert
 from april_jax.methods.loop import APRILConfig, APRILMethod
-from april_jax.ranking import bayes
 
 CONFIG = APRILConfig(es=ESConfig(budget=22), num_trajectories=2, eval_rollouts=2)
 REACH = Reach()
@@ -41,8 +41,8 @@ def test_best_expected_is_the_policy_of_highest_mean_utility_over_shared_rollout
     """After each query the best is the archived policy whose K fresh rollouts, the same
     K keys for every policy, have the highest mean ⟨w, u⟩ — recomputed here one policy
     and one trajectory at a time; w the RankSVM's (NumPy), or with ``best="posterior"``
-    the posterior mean at the fitted temperature (tests/ranking/test_bayes_evidence.py
-    checks that fit against SciPy)."""
+    the champion's posterior mean (tests/ranking/test_bayes_evidence.py checks the fit
+    against SciPy, tests/methods/test_champion.py the posterior's rule)."""
     env = NoisyReach()
     params = env.default_params()
     cfg = dataclasses.replace(CONFIG, best=best, best_rollouts=3)
@@ -57,7 +57,7 @@ def test_best_expected_is_the_policy_of_highest_mean_utility_over_shared_rollout
             arch = jax.tree.map(lambda x: x[r], state.archive)
             rk = arch.ranking
             key = keys_lib.streams(before.key[r]).score
-            w = _np_w(rk) if best == "expected" else np.asarray(bayes.fit_temperature(rk)[0].mean)
+            w = _np_w(rk) if best == "expected" else np.asarray(champion.posterior(rk).mean)
             scores = []
             for i in range(int(rk.count)):
                 traj = rollout_jit(env, method.policy, arch.theta[i][None], key, params, 3, True,
