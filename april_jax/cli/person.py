@@ -84,9 +84,9 @@ def _session_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int_at_least("--seed", 0), default=None,
                    help="the run's seed (default 0, or the log's)")
     p.add_argument("--best", default=None, choices=list(BEST_RULES),
-                   help="the best after each answer: last_winner (the paper's, default) "
-                        "or utility (the archived demonstration of highest learned "
-                        "utility); default the log's")
+                   help="the best after each answer: last_winner (the paper's, default), "
+                        "utility, expected, posterior (weighs every answer at an inferred "
+                        "noise level) or confident (docs/design.md section 1); default the log's")
     p.add_argument("--equal", default=None, choices=list(EQUAL_RULES),
                    help="what an 'equal' answer (key e) does: skip (no constraint, "
                         "default) or tie (both orders as constraints); default the log's")

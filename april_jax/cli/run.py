@@ -61,8 +61,8 @@ def add_parsers(sub) -> None:
                             "KEY=VALUE[,KEY=VALUE...] with KEY flip (eps), boltzmann (beta), "
                             "equal, skip or gamma, e.g. flip=0.1,equal=5 (docs/robustness.md)")
     run_p.add_argument("--best", default=None, choices=list(BEST_RULES),
-                       help="APRIL: the best demonstration, last_winner (default, the paper's) "
-                            "or utility (highest learned utility)")
+                       help="APRIL: the best demonstration, last_winner (default, the paper's), "
+                            "utility, expected, posterior or confident (docs/design.md section 1)")
     run_p.add_argument("--equal", default=None, choices=list(EQUAL_RULES),
                        help="APRIL: what an 'equal' answer does, skip (default) or tie")
     run_p.add_argument("--criterion", default=None, choices=list(CRITERIA),
