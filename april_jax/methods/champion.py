@@ -37,9 +37,9 @@ from april_jax.ranking import bayes
 __all__ = ["BAYES_FACTOR", "choose", "mean_behaviours", "posterior", "with_best"]
 
 BAYES_FACTOR = 3.0
-"""The posterior's temperature is the lowest whose evidence is within a factor 3 of the
-highest (:func:`april_jax.ranking.bayes.fit_temperature`): a noisier model must be
-supported by the answers beyond "barely worth mentioning" (Jeffreys' scale)."""
+"""The default ``APRILConfig.bayes_factor``: the posterior's temperature is the lowest whose
+evidence is within a factor 3 of the highest (:func:`april_jax.ranking.bayes.fit_temperature`):
+a noisier model must be supported beyond "barely worth mentioning" (Jeffreys' scale)."""
 
 
 def mean_behaviours(method, arch, params, key) -> jax.Array:
@@ -68,10 +68,11 @@ def mean_behaviours(method, arch, params, key) -> jax.Array:
     return jnp.mean(u[..., :arch.ranking.dim], axis=-2)
 
 
-def posterior(ranking) -> bayes.Laplace:
+def posterior(ranking, bayes_factor: float = BAYES_FACTOR) -> bayes.Laplace:
     """The Laplace posterior the posterior rules score with (one run): the fit of
-    :func:`april_jax.ranking.bayes.fit_temperature` with :data:`BAYES_FACTOR`."""
-    return bayes.fit_temperature(ranking, bayes_factor=BAYES_FACTOR)[0]
+    :func:`april_jax.ranking.bayes.fit_temperature` with ``bayes_factor``
+    (``APRILConfig.bayes_factor``, default :data:`BAYES_FACTOR`)."""
+    return bayes.fit_temperature(ranking, bayes_factor=bayes_factor)[0]
 
 
 def choose(method, arch, params, key) -> jax.Array | None:
@@ -90,7 +91,7 @@ def choose(method, arch, params, key) -> jax.Array | None:
     u = mean_behaviours(method, arch, params, key)
     if rule == "expected":
         return archive_lib.scored_best(ranking, u @ archive_lib.weights(ranking))
-    post = posterior(ranking)
+    post = posterior(ranking, method.config.bayes_factor)
     top = archive_lib.scored_best(ranking, u @ post.mean)
     if rule == "posterior":
         return top

@@ -13,6 +13,7 @@ from april_jax._checks import check_bool, check_choice, check_real
 from april_jax._checks import check_int as _int
 from april_jax.core.clusters import DEFAULT_CAPACITY, DEFAULT_EPS
 from april_jax.core.es import ESConfig
+from april_jax.methods.champion import BAYES_FACTOR
 from april_jax.ranking import ranksvm
 
 __all__ = ["APRILConfig", "BEST_RULES", "CHAMPION_RULES", "CRITERIA", "EQUAL_RULES",
@@ -159,6 +160,10 @@ class APRILConfig:
         the answers as an (R, max_asks) array).
       promotion_alpha: the evidence rule's α, and ``best="confident"``'s, in (0, 1/2) (0.1).
       max_asks: the evidence rule's most answers per query, an integer >= 2 (3).
+      bayes_factor: ``best="posterior"`` and ``"confident"`` fit the posterior at the
+        lowest temperature whose evidence is within this factor of the highest, a real
+        number >= 1 (3: "barely worth mentioning" on Jeffreys' scale;
+        :func:`april_jax.ranking.bayes.fit_temperature`).
       optimizer: ``"es"`` (the (1+λ)-ES of ``es``, docs/design.md §4) or
         ``"cmaes"`` (the ablation of docs/design.md §4: CMA-ES with its default
         λ and σ0 = ``es.sigma0``, started at the best demonstration's θ,
@@ -200,6 +205,7 @@ class APRILConfig:
     promotion: str = "answer"
     promotion_alpha: float = 0.1
     max_asks: int = 3
+    bayes_factor: float = BAYES_FACTOR
 
     def __post_init__(self):
         where = "APRILConfig"
@@ -219,6 +225,8 @@ class APRILConfig:
         _int("max_asks", self.max_asks, 2, where)
         check_real("promotion_alpha", self.promotion_alpha, where, low=0.0, high=0.5,
                    low_open=True, high_open=True)
+        check_real("bayes_factor", self.bayes_factor, where, low=1.0, high=float("inf"),
+                   high_open=True)
         for name in ("aeus_dedup", "terminal_cluster", "common_random_numbers"):
             check_bool(name, getattr(self, name), where)
         for name, choices in (("criterion", CRITERIA), ("best", BEST_RULES),
