@@ -126,6 +126,10 @@ def test_remedy_settings_are_validated_and_a_session_refuses_the_evidence_rule(t
         APRILConfig(promotion="vote")
     with pytest.raises(ValueError, match="best_rollouts must be an integer >= 1"):
         APRILConfig(best="expected", best_rollouts=0)
+    with pytest.raises(ValueError, match=r"bayes_factor must be a real number in \[1.0, inf\)"):
+        APRILConfig(best="posterior", bayes_factor=0.5)
+    with pytest.raises(TypeError, match="bayes_factor"):
+        APRILConfig(bayes_factor=True)
     assert APRILConfig().promotion == "answer" and APRILConfig().best == "last_winner"
     from april_jax.person import Session
 
