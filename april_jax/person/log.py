@@ -211,7 +211,9 @@ def header(env, params, seed: int, capacity: int, config) -> dict:
 #: APRILConfig fields added after logs were first written, with their
 #: default's repr: a log whose config has no such field was written under
 #: that default, and it matches a session that keeps the default.
-_LATER_CONFIG_FIELDS = {"best": "'last_winner'", "equal": "'skip'"}
+_LATER_CONFIG_FIELDS = {"best": "'last_winner'", "equal": "'skip'", "best_rollouts": "None",
+                        "champion": "'stored'", "promotion": "'answer'",
+                        "promotion_alpha": "0.1", "max_asks": "3", "bayes_factor": "3.0"}
 
 
 def _same_config(old, new: str) -> bool:

@@ -466,6 +466,16 @@ def test_a_log_from_before_the_best_rule_still_resumes(tmp_path):
     with pytest.raises(ia.LogError, match="config"):
         ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
                    config=dataclasses.replace(CONFIG, best="utility"))
+    # Nor did logs from before issue 28's options carry those (their defaults then).
+    later = (", best_rollouts=None, champion='stored', promotion='answer', promotion_alpha=0.1,"
+             " max_asks=3, bayes_factor=3.0")
+    assert later in recs[0]["config"]
+    recs[0]["config"] = recs[0]["config"].replace(later, "")
+    path.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    assert _session(path, iterations=3).done == 1
+    with pytest.raises(ia.LogError, match="config"):
+        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
+                   config=dataclasses.replace(CONFIG, bayes_factor=20.0))
 
 
 def test_outcomes_with_array_fields_are_logged_as_lists():
