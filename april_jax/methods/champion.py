@@ -34,7 +34,7 @@ from april_jax.core.rollout import rollout_jit
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
 
-__all__ = ["BAYES_FACTOR", "choose", "mean_behaviours", "posterior", "with_best"]
+__all__ = ["BAYES_FACTOR", "choose", "confident_best", "mean_behaviours", "posterior", "with_best"]
 
 BAYES_FACTOR = 3.0
 """The default ``APRILConfig.bayes_factor``: the posterior's temperature is the lowest whose
@@ -95,11 +95,26 @@ def choose(method, arch, params, key) -> jax.Array | None:
     top = archive_lib.scored_best(ranking, u @ post.mean)
     if rule == "posterior":
         return top
+    return confident_best(ranking, u, post, method.config.promotion_alpha)
+
+
+def confident_best(ranking, u, post: bayes.Laplace, alpha: float) -> jax.Array:
+    """() int32 ``best="confident"``'s best (one run): the row of highest posterior mean
+    utility if ``P(⟨w, u_top − u_best⟩ > 0) = Φ(m / √v) ≥ 1 − alpha`` under ``post``, else
+    the ranking's best (the last winner).
+
+    Args:
+      ranking: the run's ranking after the answer.
+      u: (N, D) the archived policies' behaviour vectors (:func:`mean_behaviours`).
+      post: the Laplace posterior (:func:`posterior`).
+      alpha: in (0, ½), ``APRILConfig.promotion_alpha``.
+    """
+    top = archive_lib.scored_best(ranking, u @ post.mean)
     b = jnp.maximum(ranking.best, 0)
     x = u[jnp.maximum(top, 0)] - u[b]
     sd = jnp.sqrt(post.variance(x))
     ahead = jax.scipy.stats.norm.cdf((x @ post.mean) / jnp.maximum(sd, 1e-12))
-    overturn = (top >= 0) & (top != ranking.best) & (ahead >= 1.0 - method.config.promotion_alpha)
+    overturn = (top >= 0) & (top != ranking.best) & (ahead >= 1.0 - alpha)
     return jnp.where(overturn, top, ranking.best).astype(jnp.int32)
 
 

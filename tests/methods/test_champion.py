@@ -53,3 +53,24 @@ def test_answers_that_conflict_are_weighed_and_one_wrong_answer_is_outvoted():
 def test_an_empty_ranking_gives_the_prior():
     post = champion.posterior(archive.init_ranking(4, 3))
     np.testing.assert_array_equal(post.mean, np.zeros(3))
+
+
+def test_confident_overturns_the_last_winner_only_beyond_its_threshold():
+    """The example above: the posterior's top (u1) against the last winner (u3). P(u1 ≻ u3)
+    = Φ(m / √v), m and v from the posterior's mean and dense covariance (NumPy): an α
+    that makes 1 − α fall just below P overturns, one just above keeps the last winner."""
+    import math
+
+    r = archive.init_ranking(5, 3)
+    u = np.array([[1.0, 0, 0], [0, 1.0, 0], [1.0, 0, 0.1], [1.0, 0, 0]])
+    for x, wins in zip(u, (True, True, False, True)):
+        r = archive.add(r, jnp.asarray(x, jnp.float32), jnp.bool_(wins))
+    post = champion.posterior(r)
+    uj = jnp.asarray(np.pad(u, ((0, 1), (0, 0))), jnp.float32)  # row 4 is empty
+    mean = np.asarray(post.mean, np.float64)
+    cov = np.asarray(post.covariance(), np.float64)
+    x = u[1] - u[3]
+    p = 0.5 * (1.0 + math.erf((x @ mean) / math.sqrt(2.0 * (x @ cov @ x))))
+    assert 0.5 < p < 1.0, p
+    assert int(champion.confident_best(r, uj, post, 1.0 - p + 0.02)) == 1
+    assert int(champion.confident_best(r, uj, post, 1.0 - p - 0.02)) == 3
