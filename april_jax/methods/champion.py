@@ -29,7 +29,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from april_jax.core.behaviour import behaviour_batch_unchecked
 from april_jax.core.rollout import rollout_jit
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
@@ -58,9 +57,7 @@ def mean_behaviours(method, arch, params, key) -> jax.Array:
     """
     traj = rollout_jit(method.env, method.policy, arch.theta, key, params, method.best_rollouts,
                        True, None)
-    beh = behaviour_batch_unchecked(arch.clusters.centres, arch.clusters.count, traj.sensorimotor,
-                                    traj.valid, jnp.float32(method.config.eps),
-                                    private_capacity=method.private_capacity(params), method="fast")
+    beh = method.behaviour(arch.clusters, traj.sensorimotor, traj.valid, params, batched=True)
     u = beh.u
     if method.config.terminal_cluster:
         u = archive_lib.with_terminal(u, beh.n_valid, method.env.horizon(params),
@@ -88,13 +85,12 @@ def choose(method, arch, params, key) -> jax.Array | None:
         return None
     if rule == "utility":
         return archive_lib.utility_best(ranking)
-    u = mean_behaviours(method, arch, params, key)
     if rule == "expected":
-        return archive_lib.scored_best(ranking, u @ archive_lib.weights(ranking))
+        return archive_lib.scored_best(ranking, method.expected_scores(arch, params, key))
+    u = mean_behaviours(method, arch, params, key)
     post = posterior(ranking, method.config.bayes_factor)
-    top = archive_lib.scored_best(ranking, u @ post.mean)
     if rule == "posterior":
-        return top
+        return archive_lib.scored_best(ranking, u @ post.mean)
     return confident_best(ranking, u, post, method.config.promotion_alpha)
 
 

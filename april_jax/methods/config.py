@@ -120,7 +120,8 @@ class APRILConfig:
         ``"posterior"`` or ``"confident"`` (:data:`BEST_RULES`,
         :func:`april_jax.methods.champion.choose`: the archived policies' mean
         behaviour over ``best_rollouts`` fresh rollouts scored by the RankSVM's w, by
-        the mean of the Laplace posterior at the temperature of highest evidence
+        the mean of the Laplace posterior at the lowest temperature whose evidence is
+        within ``bayes_factor`` of the highest
         (:func:`april_jax.ranking.bayes.fit_temperature`), or the last winner unless
         that posterior puts another policy ahead with probability ``≥ 1 −
         promotion_alpha``).

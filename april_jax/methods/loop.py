@@ -243,7 +243,9 @@ class APRILMethod:
 
     # ----- one run, unbatched
 
-    def _behaviour(self, clusters, sm, valid, params, batched):
+    def behaviour(self, clusters, sm, valid, params, batched):
+        """Trajectories' behaviour among ``clusters`` (ε = ``config.eps``; new clusters
+        private, :meth:`private_capacity`): (T, S) ``sm`` or, ``batched``, (K, T, S)."""
         eps = jnp.float32(self.config.eps)
         fn = _behaviour_batch_jit if batched else _behaviour_jit
         return fn(clusters.centres, clusters.count, sm, valid, eps,
@@ -263,7 +265,7 @@ class APRILMethod:
         """
         traj = rollout_jit(self.env, self.policy, theta[None, :], key, params, 1, False, None)
         sm, valid = traj.sensorimotor[0, 0], traj.valid[0, 0]
-        beh = self._behaviour(clusters, sm, valid, params, batched=False)
+        beh = self.behaviour(clusters, sm, valid, params, batched=False)
         return beh, _index0(traj.outcome), sm, valid
 
     def _init_one(self, key, params):
@@ -324,7 +326,7 @@ class APRILMethod:
             crn = cfg.common_random_numbers
             traj = jax.vmap(lambda th, kk: rollout_jit(self.env, self.policy, th, kk, params, k,
                                                        crn, None))(thetas, keys)
-            beh = jax.vmap(lambda c, sm, v: self._behaviour(c, sm, v, params, batched=True))(
+            beh = jax.vmap(lambda c, sm, v: self.behaviour(c, sm, v, params, batched=True))(
                 arch.clusters, traj.sensorimotor, traj.valid)
             bad = jax.vmap(nonfinite_count)(traj.sensorimotor, traj.valid)  # (R,)
             u = beh.u
@@ -366,7 +368,7 @@ class APRILMethod:
                         unconverged=es.aux[:, 0], chain=es.chain, key=key,
                         nonfinite=es.aux[:, 1] + bad, **champion)
 
-    def expected_scores(self, arch, params, key, w=None):
+    def expected_scores(self, arch, params, key):
         """The learned utility ``⟨w, ū⟩`` of each archived policy's mean behaviour ``ū`` over
         fresh rollouts that share their keys (one run; ``best="expected"``,
         :func:`april_jax.methods.champion.mean_behaviours`).
@@ -375,14 +377,12 @@ class APRILMethod:
           arch: one run's archive.
           params: the env's params.
           key: the query's ``score`` stream (:func:`april_jax.core.keys.streams`).
-          w: (D,) the utility weights; None = the archive's RankSVM solution.
 
         Returns:
           (N,) scores, one per archive row (rows ``≥`` the count are scored
           too, from θ = 0; :func:`~april_jax.ranking.archive.scored_best` masks them).
         """
-        w = archive_lib.weights(arch.ranking) if w is None else w
-        return champion_lib.mean_behaviours(self, arch, params, key) @ w
+        return champion_lib.mean_behaviours(self, arch, params, key) @ archive_lib.weights(arch.ranking)
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive

@@ -51,7 +51,6 @@ VARIANTS = {
     "fresh+posterior": {"champion": "fresh", "best": "posterior"},
     "confident": {"best": "confident"},
     "posterior20": {"best": "posterior", "bayes_factor": 20.0},
-    "fresh+confident": {"champion": "fresh", "best": "confident"},
 }
 """The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
 

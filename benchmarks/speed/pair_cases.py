@@ -108,7 +108,7 @@ def record_april(env_name: str, runs: int, iterations: int, snapshots, seed: int
         parents = jnp.concatenate([jnp.broadcast_to(best, (lam, n)), jnp.broadcast_to(restart, (lam, n))])
         thetas = parents + es.sigma0 * jax.random.normal(k_noise, parents.shape)
         traj = rollout_jit(env, policy, thetas, k_roll, params, k, cfg.common_random_numbers, None)
-        return method._behaviour(arch.clusters, traj.sensorimotor, traj.valid, params, batched=True).u
+        return method.behaviour(arch.clusters, traj.sensorimotor, traj.valid, params, batched=True).u
 
     cases = []
     key = jax.random.key(seed + 10_000)
