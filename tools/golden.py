@@ -2,6 +2,7 @@
 
     python tools/golden.py            # rerun it and compare with tests/golden/ (exit 1 if moved)
     python tools/golden.py --update   # rerun it and rewrite tests/golden/results.csv and stamp.json
+    python tools/golden.py --verify   # compare, and on a match list this platform in platforms.json
 
 Three runs × 10 queries of APRIL on each env — mountain car with one answer
 in ten flipped (the expert's random stream), cancer with dynamics noise
@@ -21,9 +22,21 @@ at most like 1000 ulps ≈ 1.2e-4 in the worst case and like sqrt(1000) ulps ≈
 4e-6 typically, while a change of the algorithm moves a discrete choice (an
 ES acceptance, an answer, a promotion) and with it the value by far more:
 one step of mountain car in ~120 is 8e-3, cancer's values move by 1e-2 or
-more. If float rounding itself flips a discrete choice on another CPU, the
-run diverges and this check reports it; that has not been seen (the golden
-runs are short, and their choices are not near ties).
+more.
+
+Rounding can flip a discrete choice, and then a run diverges. It has been seen:
+compiled at XLA's optimisation level 0 on the CPU that made the golden file
+(``XLA_FLAGS=--xla_backend_optimization_level=0``: the same program built with
+other instructions, as another CPU's vector units would build it), 4 of the
+golden curves moved: the swarm's from the first query (0.791 against 0.768 in
+run 0), and one mountain car run from its 6th query (163 steps against 1000).
+So the golden numbers are exact only on a *platform* that reproduces them: a CPU
+model and its vector instruction sets, and the jax and jaxlib versions.
+:func:`platform` names one; ``tests/golden/platforms.json`` lists those that
+reproduced the golden file (``--update`` writes the one it ran on, ``--verify``
+adds the current one when it passes). The test compares on a listed platform,
+or anywhere with ``APRIL_GOLDEN_STRICT=1`` (``.ci/run`` sets it, so CI fails
+rather than skips); elsewhere it is skipped, with the reason.
 """
 
 from __future__ import annotations
@@ -51,6 +64,56 @@ SETTINGS = (
     ("mountain_car", "mountain_car", {}, "irl-goal", None, None),
 )
 """The golden settings: one line each."""
+
+
+def platform() -> dict:
+    """This machine's platform as far as the golden numbers depend on it: the CPU model,
+    its vector instruction sets (the flags ``avx*``, ``fma``, ``amx*`` of /proc/cpuinfo;
+    none where it is missing), and the jax and jaxlib versions."""
+    import platform as pf
+
+    import jax
+    import jaxlib
+
+    model, flags = pf.processor() or pf.machine(), []
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        lines = []
+    for line in lines:
+        key, _, value = line.partition(":")
+        if key.strip() == "model name":
+            model = value.strip()
+        if key.strip() == "flags":
+            flags = sorted(x for x in value.split() if x.startswith(("avx", "fma", "amx")))
+            break
+    return {"cpu": model, "isa": " ".join(flags), "jax": jax.__version__,
+            "jaxlib": jaxlib.__version__}
+
+
+def platforms(folder: str = GOLDEN) -> list[dict]:
+    """The platforms that reproduced the golden file (``platforms.json``; empty if missing)."""
+    import json
+
+    try:
+        with open(os.path.join(folder, "platforms.json"), encoding="utf-8") as f:
+            return json.load(f)["platforms"]
+    except FileNotFoundError:
+        return []
+
+
+def add_platform(folder: str = GOLDEN, reset: bool = False) -> None:
+    """List this machine's :func:`platform` in ``platforms.json`` (alone with ``reset``)."""
+    import json
+
+    from april_jax.studies import report
+
+    known = [] if reset else platforms(folder)
+    if platform() not in known:
+        known.append(platform())
+    report.write_text_atomic(os.path.join(folder, "platforms.json"),
+                             json.dumps({"platforms": known}, indent=1, sort_keys=True) + "\n")
 
 
 def compute() -> list:
@@ -149,7 +212,10 @@ def compare(curves, golden: dict) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--update", action="store_true", help="rewrite tests/golden/ from today's code")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--update", action="store_true", help="rewrite tests/golden/ from today's code")
+    mode.add_argument("--verify", action="store_true",
+                      help="on a match, list this platform in tests/golden/platforms.json")
     args = ap.parse_args(argv)
     from april_jax import driver
 
@@ -157,13 +223,17 @@ def main(argv=None) -> int:
     curves = compute()
     if args.update:
         write(curves)
-        print(f"golden: wrote {os.path.join(GOLDEN, 'results.csv')}")
+        add_platform(reset=True)
+        print(f"golden: wrote {os.path.join(GOLDEN, 'results.csv')} on {platform()}")
         return 0
     problems = compare(curves, read())
     for p in problems:
         print(f"golden: {p}")
     print("golden: today's code gives the golden numbers" if not problems
           else f"golden: {len(problems)} curve(s) moved; regenerate the published results")
+    if args.verify and not problems:
+        add_platform()
+        print(f"golden: listed {platform()} in {os.path.join(GOLDEN, 'platforms.json')}")
     return 1 if problems else 0
 
 

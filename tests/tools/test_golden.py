@@ -6,12 +6,20 @@ regeneration of the published results (``april reproduce --all``). The
 tolerance, float32 rounding on another CPU and no more, is justified in the
 tool's docstring; the second test checks that the comparison sees a move
 just beyond it and lets rounding pass.
+
+The golden numbers are exact on the platforms that reproduced them
+(tests/golden/platforms.json: CPU model, vector instruction sets, jax and
+jaxlib): built for other vector units, a near-tie may be decided the other way
+and a run diverge (the tool's docstring has the measurement). Elsewhere the
+first test is skipped, naming the platform, unless ``APRIL_GOLDEN_STRICT=1``
+(``.ci/run`` sets it).
 """
 
 import importlib.util
 import os
 
 import numpy as np
+import pytest
 
 _spec = importlib.util.spec_from_file_location(
     "_tool_golden", os.path.join(os.path.dirname(__file__), "..", "..", "tools", "golden.py"))
@@ -20,6 +28,11 @@ _spec.loader.exec_module(golden)
 
 
 def test_todays_code_gives_the_golden_numbers():
+    here = golden.platform()
+    if here not in golden.platforms() and os.environ.get("APRIL_GOLDEN_STRICT") != "1":
+        pytest.skip(f"the golden numbers were reproduced on {golden.platforms()}, not on {here}: "
+                    "run `python tools/golden.py --verify` to check this platform "
+                    "(APRIL_GOLDEN_STRICT=1 compares anyway)")
     committed = golden.read()
     assert len(committed) >= len(golden.SETTINGS)  # every setting has at least its value column
     problems = golden.compare(golden.compute(), committed)
@@ -50,3 +63,12 @@ def test_the_comparison_sees_a_move_and_lets_rounding_pass():
     moved[1, 4] += 3 * golden.RTOL * scale
     problems = golden.compare(curves(moved), committed)
     assert len(problems) == 1 and "run 1 query 5" in problems[0]
+
+
+def test_the_platforms_that_reproduced_the_golden_file_are_named():
+    listed = golden.platforms()
+    assert listed, "tests/golden/platforms.json names no platform"
+    for p in listed:
+        assert set(p) == {"cpu", "isa", "jax", "jaxlib"} and all(isinstance(v, str) for v in p.values())
+    here = golden.platform()
+    assert set(here) == {"cpu", "isa", "jax", "jaxlib"} and here["cpu"]
