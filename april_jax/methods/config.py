@@ -42,10 +42,11 @@ CHAMPION_RULES = ("stored", "fresh")
 stored demonstration (the paper), or a fresh rollout of the best policy under the new
 demonstration's key (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
 
-PROMOTION_RULES = ("answer", "evidence")
-"""When a "yes" makes the new demonstration the best (``APRILConfig.promotion``): at
-once (the paper), or once the answers on the pair make it probable under an inferred
-flip rate (issue 28, docs/design.md §1 "Remedies for a noisy world")."""
+PROMOTION_RULES = ("answer", "evidence", "surprise")
+"""When an answer is taken (``APRILConfig.promotion``): at once (the paper); a "yes" once
+the answers on the pair make it probable under an inferred flip rate (``"evidence"``); or
+at once unless the posterior finds it improbable, then by two votes (``"surprise"``)
+(issue 28, docs/design.md §1 "Remedies for a noisy world")."""
 
 
 # --------------------------------------------------------------------------
@@ -159,8 +160,15 @@ class APRILConfig:
         carry ``answers``, the run's answers so far. Needs an expert the loop
         can ask again (the batched ``step``; :meth:`APRILMethod.update` takes
         the answers as an (R, max_asks) array).
-      promotion_alpha: the evidence rule's α, and ``best="confident"``'s, in (0, 1/2) (0.1).
-      max_asks: the evidence rule's most answers per query, an integer >= 2 (3).
+        ``"surprise"`` (:mod:`april_jax.methods.reask`): the first answer is
+        taken unless its posterior predictive probability (the posterior of
+        ``best="posterior"``, before the answer) is below ``promotion_alpha``;
+        a surprising "yes" or "no" is asked again until one of them has two
+        votes (at most ``max_asks`` answers; undecided: nothing archived). Every
+        answer counts, as under ``"evidence"``.
+      promotion_alpha: the evidence rule's α, the surprise rule's, and ``best="confident"``'s,
+        in (0, 1/2) (0.1).
+      max_asks: the evidence and surprise rules' most answers per query, an integer >= 2 (3).
       bayes_factor: ``best="posterior"`` and ``"confident"`` fit the posterior at the
         lowest temperature whose evidence is within this factor of the highest, a real
         number >= 1 (3: "barely worth mentioning" on Jeffreys' scale;

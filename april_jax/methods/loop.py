@@ -50,7 +50,7 @@ from april_jax.core.evaluate import Performance, default_eval_rollouts, evaluate
 from april_jax.core.policy import MLPPolicy
 from april_jax.core.rollout import check_env, rollout_jit
 from april_jax.methods import champion as champion_lib
-from april_jax.methods import evidence, selftraining
+from april_jax.methods import evidence, reask, selftraining
 from april_jax.methods.config import BEST_RULES, CHAMPION_RULES, CRITERIA, EQUAL_RULES, PROMOTION_RULES, APRILConfig
 from april_jax.methods.experts import EQUAL, SKIP, YES, EmulatedExpert, answer_code, check_answers, check_expert
 from april_jax.methods.selftraining import nonfinite_count
@@ -226,8 +226,9 @@ class APRILMethod:
 
     @property
     def asks(self) -> int:
-        """The most answers one query takes: ``max_asks`` under ``promotion="evidence"``, else 1."""
-        return self.config.max_asks if self.config.promotion == "evidence" else 1
+        """The most answers one query takes: ``max_asks`` under ``promotion="evidence"`` or
+        ``"surprise"``, else 1."""
+        return self.config.max_asks if self.config.promotion != "answer" else 1
 
     @property
     def eval_rollouts(self) -> int:
@@ -386,17 +387,20 @@ class APRILMethod:
 
     def _update_one(self, state: APRILState, proposal: Proposal, answer, params):
         arch = state.archive
-        if self.config.promotion == "evidence":
-            code, asked, flip_loglik = evidence.decide(answer_code(answer), state.flip_loglik,
-                                                       self.config.promotion_alpha)
-        else:
-            code, asked, flip_loglik = answer_code(answer), jnp.int32(1), state.flip_loglik
         tie = self.config.equal == "tie"
         fresh = self.config.champion == "fresh"
         shown = arch
         if fresh:  # the champion's fresh trajectory becomes the best's row first
             shown = archive_lib.redemonstrate_best(arch, proposal.champion_behaviour,
                                                    self._terminal_horizon(params))
+        code, asked, flip_loglik = answer_code(answer), jnp.int32(1), state.flip_loglik
+        if self.config.promotion == "evidence":
+            code, asked, flip_loglik = evidence.decide(code, flip_loglik, self.config.promotion_alpha)
+        elif self.config.promotion == "surprise":
+            code, asked = reask.decide(code, reask.p_yes(shown, proposal.behaviour,
+                                                         self._terminal_horizon(params),
+                                                         self.config.bayes_factor),
+                                       self.config.promotion_alpha)
         new_arch = archive_lib.demonstrate(shown, proposal.theta, proposal.behaviour,
                                            code == YES, self.config.C, self.config.solver,
                                            self._terminal_horizon(params),
@@ -430,7 +434,7 @@ class APRILMethod:
         perf = evaluate(self.env, self.policy, new_arch.best_theta[None, :], state.eval_key,
                         params, self.eval_rollouts)
         perf = jax.tree.map(lambda x: x[0], perf)
-        if self.config.promotion == "evidence":
+        if self.asks > 1:
             perf = perf._replace(extras={**perf.extras,
                                          "answers": new.answers.astype(jnp.float32)})
         return new, perf
@@ -515,7 +519,7 @@ class APRILMethod:
         """The jittable expert's answer codes to every run's query (jittable).
 
         Returns:
-          (R,) int32 codes; under ``promotion="evidence"`` (R, ``max_asks``):
+          (R,) int32 codes; under ``promotion="evidence"`` or ``"surprise"`` (R, ``max_asks``):
           the first answer (the query's ``expert`` stream) and the answers the
           expert gives when the same pair is asked again (one ``reask`` key
           each; :meth:`update` uses as many as the rule needs and counts them).
@@ -547,7 +551,7 @@ class APRILMethod:
         """Steps 3–4 given the expert's (R,) answers: bools (``True``: the new
         demonstration is better) or int32 codes (``YES``, ``NO``, ``EQUAL``,
         ``SKIP`` of :mod:`april_jax.methods.experts`). Under
-        ``promotion="evidence"`` also (R, A): each run's answers when its pair
+        ``promotion="evidence"`` or ``"surprise"`` also (R, A): each run's answers when its pair
         is asked A ≤ ``max_asks`` times (:meth:`ask`); the rule uses as many as
         it needs, and with one answer an undecided "yes" archives nothing.
 

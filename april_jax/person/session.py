@@ -359,8 +359,8 @@ class Session:
             raise ValueError(f"Session: config must be an APRILConfig, got {config!r}")
         if config.promotion != "answer":
             raise ValueError(f"Session: config.promotion must be 'answer' in a person's session, "
-                             f"got {config.promotion!r} (the evidence rule asks a pair again, "
-                             "which the session does not do yet)")
+                             f"got {config.promotion!r} (the evidence and surprise rules ask a pair "
+                             "again, which the session does not do yet)")
         if config.champion != "stored":
             raise ValueError(f"Session: config.champion must be 'stored' in a person's session, "
                              f"got {config.champion!r} (a fresh champion shows two new "

@@ -51,6 +51,8 @@ VARIANTS = {
     "fresh+posterior": {"champion": "fresh", "best": "posterior"},
     "confident": {"best": "confident"},
     "posterior20": {"best": "posterior", "bayes_factor": 20.0},
+    "surprise": {"promotion": "surprise"},
+    "posterior+surprise": {"best": "posterior", "promotion": "surprise"},
 }
 """The variants: ``name -> APRILConfig fields`` (``paper``: the paper's rule, the reference)."""
 

@@ -122,7 +122,7 @@ def test_remedy_settings_are_validated_and_a_session_refuses_the_evidence_rule(t
         APRILConfig(max_asks=1)
     with pytest.raises(ValueError, match=r"promotion_alpha must be a real number in \(0.0, 0.5\)"):
         APRILConfig(promotion_alpha=0.5)
-    with pytest.raises(ValueError, match="promotion must be one of 'answer', 'evidence'"):
+    with pytest.raises(ValueError, match="promotion must be one of 'answer', 'evidence', 'surprise'"):
         APRILConfig(promotion="vote")
     with pytest.raises(ValueError, match="best_rollouts must be an integer >= 1"):
         APRILConfig(best="expected", best_rollouts=0)
