@@ -2,7 +2,7 @@
 
 An answer the model finds improbable is either a mistake or news. The rule asks
 it again, on the same pair, only then: the first answer stands unless the
-posterior predictive probability of that answer, before it is added, is below
+model's probability of that answer, before it is added, is below
 ``promotion_alpha``; a surprising answer is asked again until "yes" or "no" has
 two votes (at most ``max_asks`` answers, undecided: nothing archived, like a
 skip). A perfect expert pays an answer each time the model was confidently
@@ -10,19 +10,22 @@ wrong and keeps its answer; an expert who flips an answer with probability ε
 has a surprising mistake outvoted with probability about 1 − 2ε.
 
 The model is the posterior of ``best="posterior"`` (:func:`april_jax.methods.champion.posterior`:
-Laplace, at the temperature the answers make most probable), and the predictive
-probability of "the new demonstration is better" is the logistic–Gaussian
-integral in MacKay's probit approximation,
+Laplace, at the temperature s the answers make most probable), and the probability
+of "the new demonstration is better" is the fitted model's own,
 
-    P(yes) = E[σ(⟨w, d⟩ / s)] ≈ σ(m / √(s² + π v / 8)),   m = ⟨μ, d⟩, v = dᵀ Σ d,
+    P(yes) = σ(⟨μ, d⟩ / s),
 
-with d the new demonstration's behaviour vector minus the best's, in the
-archive's layout (a cluster the new trajectory adds has no constraint yet, so
-its weight is the prior's, N(0, σ_p²)).
+μ the posterior's mean and d the new demonstration's behaviour vector minus the
+best's, in the archive's layout. The posterior *predictive* probability, which
+averages the likelihood over the Laplace covariance (MacKay's σ(m / √(s² + πv/8))),
+was tried first and never found an answer surprising at α = 0.1 (21 runs × 40
+queries of mountain car with 20 % of the answers flipped, docs/robustness.md):
+the prior's variance along the coordinates no answer has touched dominates v, so
+every prediction stays near ½.
 
 References: Sheng, Provost & Ipeirotis (KDD 2008), repeated labelling; MacKay
-(1992), the evidence framework for classification networks (the approximation);
-the design and its measurements: docs/design.md §1 "Remedies for a noisy world"
+(1992), the evidence framework for classification networks (the predictive
+approximation tried first); the design and its measurements: docs/design.md §1 "Remedies for a noisy world"
 and docs/robustness.md.
 """
 
@@ -36,25 +39,23 @@ from april_jax.methods.experts import NO, SKIP, YES
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
 
-__all__ = ["decide", "p_yes", "predictive_yes"]
+__all__ = ["decide", "model_yes", "p_yes"]
 
 
-def predictive_yes(post: bayes.Laplace, temperature: jax.Array, d: jax.Array) -> jax.Array:
-    """() the posterior predictive probability that ⟨w, d⟩ > 0 is answered "yes" (one run).
+def model_yes(ranking, d: jax.Array, bayes_factor: float) -> jax.Array:
+    """() σ(⟨μ, d⟩ / s): the fitted posterior's probability of "yes" for the difference d (one run).
 
     Args:
-      post: the Laplace posterior (unbatched), of dimension D.
-      temperature: () its likelihood's temperature s.
-      d: (D',) the new behaviour vector minus the best's, D' ≥ D (coordinates past D
-        have the prior's weight).
+      ranking: the run's ranking before the answer.
+      d: (D,) the new behaviour vector minus the best's.
+      bayes_factor: ``APRILConfig.bayes_factor`` (:func:`april_jax.ranking.bayes.fit_temperature`).
     """
-    m = d[:post.dim] @ post.mean
-    v = post.variance(d[:post.dim]) + post.prior_scale ** 2 * jnp.sum(d[post.dim:] ** 2)
-    return jax.nn.sigmoid(m / jnp.sqrt(temperature ** 2 + jnp.pi * v / 8.0))
+    post, temperature, _ = bayes.fit_temperature(ranking, bayes_factor=bayes_factor)
+    return jax.nn.sigmoid((d[:post.dim] @ post.mean) / temperature)
 
 
 def p_yes(arch, behaviour, horizon: int | None, bayes_factor: float) -> jax.Array:
-    """() :func:`predictive_yes` of a new demonstration against the archive's best (one run).
+    """() :func:`model_yes` of a new demonstration against the archive's best (one run).
 
     Args:
       arch: the run's archive before the answer (the best's fresh row first, under
@@ -68,8 +69,7 @@ def p_yes(arch, behaviour, horizon: int | None, bayes_factor: float) -> jax.Arra
     ranking = arch.ranking
     if horizon is not None and ranking.dim == arch.clusters.capacity + 1:
         u = archive_lib.with_terminal(u, behaviour.n_valid, horizon, arch.clusters.capacity)
-    post, temperature, _ = bayes.fit_temperature(ranking, bayes_factor=bayes_factor)
-    return predictive_yes(post, temperature, u - ranking.u[jnp.maximum(ranking.best, 0)])
+    return model_yes(ranking, u[:ranking.dim] - ranking.u[jnp.maximum(ranking.best, 0)], bayes_factor)
 
 
 def decide(codes: jax.Array, p_yes: jax.Array, alpha: float):
@@ -78,9 +78,9 @@ def decide(codes: jax.Array, p_yes: jax.Array, alpha: float):
     Args:
       codes: (A,) int32 answer codes: the query's answer, then what the expert
         answers when asked again (A >= 2).
-      p_yes: () the predictive probability of "yes" before the answer (:func:`predictive_yes`).
-      alpha: in (0, ½): the first answer is surprising when its predictive
-        probability is below ``alpha``.
+      p_yes: () the model's probability of "yes" before the answer (:func:`p_yes`).
+      alpha: in (0, ½): the first answer is surprising when the model gives it a
+        probability below ``alpha``.
 
     Returns:
       ``(code, asked)``: the answer the archive takes (the first, unless it was a

@@ -58,23 +58,27 @@ def _ranking(seed, d=6, n=9):
     return r, u, rng
 
 
-@pytest.mark.parametrize("temperature", [0.05, 0.5])
-def test_predictive_yes_is_the_posterior_average_of_the_likelihood(temperature):
-    """MacKay's approximation against Monte Carlo over the dense Laplace posterior
-    (NumPy, 200,000 draws), with two coordinates past the posterior's (prior weights)."""
-    r, u, rng = _ranking(3)
-    post = bayes.laplace(r, temperature=temperature)
-    mean = np.asarray(post.mean, np.float64)
-    cov = np.asarray(post.covariance(), np.float64)
+@pytest.mark.parametrize("seed", [3, 4])
+def test_model_yes_is_the_logistic_of_the_scipy_map_at_the_fitted_temperature(seed):
+    """σ(⟨μ, d⟩ / s) with μ the minimiser of Eq. (1) of april_jax/ranking/bayes.py written
+    out and minimised by SciPy (float64), s the temperature fit_temperature keeps."""
+    from scipy.optimize import minimize
+
+    r, u, rng = _ranking(seed)
+    s = float(bayes.fit_temperature(r, bayes_factor=3.0)[1])
+    k = int(r.n_constraints)
+    rows = np.stack([u[int(r.winner[c])] - u[int(r.loser[c])] for c in range(k)]).astype(np.float64)
+
+    def psi(w):  # −Σ log σ(⟨w, d⟩ / s) + ‖w‖² / 2
+        z = rows @ w / s
+        return np.sum(np.logaddexp(0.0, -z)) + 0.5 * w @ w
+
+    mu = minimize(psi, np.zeros(u.shape[1]), method="BFGS", options={"gtol": 1e-10}).x
     for _ in range(4):
-        d = np.concatenate([rng.uniform(0, 1, 6) - u[int(r.best)], rng.uniform(0, 0.3, 2)])
-        w = rng.multivariate_normal(np.concatenate([mean, [0, 0]]),
-                                    np.block([[cov, np.zeros((6, 2))], [np.zeros((2, 6)), np.eye(2)]]),
-                                    size=200_000)
-        mc = np.mean(1.0 / (1.0 + np.exp(-(w @ d) / temperature)))
-        got = float(reask.predictive_yes(post, jnp.float32(temperature), jnp.asarray(d, jnp.float32)))
-        # The probit approximation is within ~0.02 of the logistic-Gaussian integral.
-        assert abs(got - mc) < 0.03, (got, mc)
+        d = rng.uniform(0, 1, u.shape[1]) - u[int(r.best)]
+        want = 1.0 / (1.0 + np.exp(-(d @ mu) / s))
+        got = float(reask.model_yes(r, jnp.asarray(d, jnp.float32), 3.0))
+        assert abs(got - want) < 1e-3, (got, want)
 
 
 def test_a_deterministic_expert_keeps_every_answer_and_pays_for_each_surprise():
