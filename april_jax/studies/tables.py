@@ -42,7 +42,7 @@ from april_jax.studies.rule_tables import RULE_PAIRS, rule_pairs, rules_table  #
 
 __all__ = ["Block", "FIG1_COLUMNS", "Fig1", "RULE_PAIRS", "UpdateResult", "add_table_arguments",
            "ages_table", "block_commits", "blocks", "fig1_claims_table", "fig1_summary_table", "load",
-           "load_fig1", "markdown", "provenance", "rule_pairs", "rules_table", "success_of",
+           "load_fig1", "markdown", "provenance", "rule_pairs", "rules_table", "selection_table", "success_of",
            "swarm_table", "task_of", "update"]
 
 def success_of(task: str) -> tuple[str, float]:
@@ -391,9 +391,31 @@ def provenance(folder: str, shown: str) -> str:
             f"{st.get('date', '?')[:10]}.</sub>")
 
 
+def selection_table(path: str) -> str:
+    """The table of a ``selection.csv`` (benchmarks/studies/best_selection.py): per setting
+    and query count, each rule's mean expected metric of the policy it picks (its success
+    share), columns in the file's order of rules."""
+    import collections
+    import csv
+
+    with open(path, encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    groups: dict = collections.defaultdict(dict)
+    for row in rows:
+        groups[(row["setting"], int(row["queries"]))][row["rule"]] = row
+    rules = list(dict.fromkeys(row["rule"] for row in rows))
+    lines = ["| setting | queries | " + " | ".join(rules) + " |", "|---|---:|" + "---:|" * len(rules)]
+    for (setting, t), cells in groups.items():
+        lines.append(f"| {setting} | {t} | " + " | ".join(
+            f"{float(cells[r]['mean']):.4g} ({float(cells[r]['success']):.0%})" for r in rules) + " |")
+    return "\n".join(lines)
+
+
 def _block_table(a: argparse.Namespace, root: str) -> str:
     path = os.path.join(root, a.results)
-    if a.rules is not None:
+    if os.path.basename(path) == "selection.csv":  # benchmarks/studies/best_selection.py
+        table = selection_table(path)
+    elif a.rules is not None:
         table = rules_table(load(path), a.queries or [10, 20, 30, 40], a.rules)
     elif os.path.basename(path) in ("diagnosis.csv", "diagnosis.csv.gz") and a.paired:  # april_jax.studies.remedies
         from april_jax.studies import remedies

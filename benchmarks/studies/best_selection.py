@@ -44,7 +44,7 @@ from april_jax.core.keys import streams
 from april_jax.methods import champion
 from april_jax.ranking import archive as archive_lib
 from april_jax.ranking import bayes
-from april_jax.studies import diagnosis, paper, report, stamp
+from april_jax.studies import diagnosis, paper, report, stamp, tables
 
 FIXED = (0.001, 0.01, 0.1, 1.0)
 """The fixed temperatures scored beside the fitted one."""
@@ -106,22 +106,6 @@ def duel_pick(winner, loser, n_constraints, count, tiebreak):
     return np.asarray(out)
 
 
-def table(rows: list[dict]) -> str:
-    """The markdown table of :func:`main`'s rows: per setting and query count, each rule's
-    mean expected metric of the policy it picks, and its success share."""
-    import collections
-    groups = collections.defaultdict(dict)
-    for row in rows:
-        groups[(row["setting"], int(row["queries"]))][row["rule"]] = row
-    rules = list(dict.fromkeys(row["rule"] for row in rows))
-    lines = ["| setting | queries | " + " | ".join(rules) + " |",
-             "|---|---:|" + "---:|" * len(rules)]
-    for (setting, t), cells in groups.items():
-        lines.append(f"| {setting} | {t} | " + " | ".join(
-            f"{float(cells[r]['mean']):.4g} ({float(cells[r]['success']):.0%})" for r in rules) + " |")
-    return "\n".join(lines)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=21)
@@ -136,8 +120,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     import csv
     if args.table:
-        with open(args.table, newline="") as f:
-            print(table(list(csv.DictReader(f))))
+        print(tables.selection_table(args.table))
         return 0
     rows = []
     start = time.perf_counter()
@@ -171,7 +154,7 @@ def main(argv=None) -> int:
                                              "seed": args.seed, "best": args.best,
                                              "settings": args.settings, "at": args.at},
                 time.perf_counter() - start)
-    print(table(rows))
+    print(tables.selection_table(os.path.join(args.out, "selection.csv")))
     return 0
 
 

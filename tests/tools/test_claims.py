@@ -495,3 +495,21 @@ def test_criteria_block_pairs_aeus_with_eubo(tmp_path):
         mean, se = (float(v) for v in cells[4].split(" ± "))
         assert math.isclose(mean, statistics.mean(d), rel_tol=5e-3, abs_tol=1e-9)
         assert math.isclose(se, statistics.stdev(d) / math.sqrt(RUNS), rel_tol=0.05)
+
+
+def test_a_selection_block_shows_each_rules_mean_and_success(tmp_path):
+    folder = tmp_path / "sel"
+    folder.mkdir()
+    rows = [("mc", 10, "oracle", 120.0, 1.0), ("mc", 10, "held", 415.96, 0.6667),
+            ("mc", 40, "oracle", 110.0, 1.0), ("mc", 40, "held", 200.0, 0.95)]
+    with open(folder / "selection.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(["setting", "queries", "rule", "runs", "mean", "success"])
+        for s, t, rule, m, ok in rows:
+            w.writerow([s, t, rule, 21, m, ok])
+    page = tmp_path / "page.md"
+    page.write_text("<!-- begin: sel | sel/selection.csv -->\n<!-- end: sel -->\n", encoding="utf-8")
+    assert tables.update(str(page), root=str(tmp_path)).changed == ["sel"]
+    text = page.read_text(encoding="utf-8")
+    assert "| setting | queries | oracle | held |" in text
+    assert "| mc | 10 | 120 (100%) | 416 (67%) |" in text and "| mc | 40 | 110 (100%) | 200 (95%) |" in text
