@@ -161,8 +161,8 @@ class APRILConfig:
         can ask again (the batched ``step``; :meth:`APRILMethod.update` takes
         the answers as an (R, max_asks) array).
         ``"surprise"`` (:mod:`april_jax.methods.reask`): the first answer is
-        taken unless its posterior predictive probability (the posterior of
-        ``best="posterior"``, before the answer) is below ``promotion_alpha``;
+        taken unless the fitted posterior of ``best="posterior"`` (before the
+        answer) gives it a probability σ(⟨μ, d⟩ / s) below ``promotion_alpha``;
         a surprising "yes" or "no" is asked again until one of them has two
         votes (at most ``max_asks`` answers; undecided: nothing archived). Every
         answer counts, as under ``"evidence"``.

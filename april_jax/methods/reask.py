@@ -51,7 +51,7 @@ def model_yes(ranking, d: jax.Array, bayes_factor: float) -> jax.Array:
       bayes_factor: ``APRILConfig.bayes_factor`` (:func:`april_jax.ranking.bayes.fit_temperature`).
     """
     post, temperature, _ = bayes.fit_temperature(ranking, bayes_factor=bayes_factor)
-    return jax.nn.sigmoid((d[:post.dim] @ post.mean) / temperature)
+    return jax.nn.sigmoid((d @ post.mean) / temperature)
 
 
 def p_yes(arch, behaviour, horizon: int | None, bayes_factor: float) -> jax.Array:

@@ -50,31 +50,22 @@ FIXED = (0.001, 0.01, 0.1, 1.0)
 """The fixed temperatures scored beside the fitted one."""
 
 
-def snapshots(env, params, expert, *, runs, queries, seed, at, options):
-    """Drive APRIL and return ``{t: (archive, state)}`` after each query count in ``at``."""
-    method = paper.make_method("april", env, queries, budget=200, expert=expert,
-                               capacity=diagnosis.capacity_for(env), options=options)
+def snapshots(method, params, *, runs, queries, seed, at):
+    """Drive APRIL (``method.step``) and return ``{t: state}`` after each query count in ``at``."""
     state = method.init(jax.random.key(seed), params, runs)
-    propose, update = jax.jit(method.propose), jax.jit(method.update)
-    ask = jax.jit(method.ask)
+    step = jax.jit(method.step)
     out = {}
     for t in range(1, queries + 1):
-        proposal = propose(state, params)
-        state, _ = update(state, proposal, ask(state, proposal), params)
+        state, _ = step(state, params)
         if t in at:
             out[t] = state
-    return method, out
+    return out
 
 
-def score_archive(env, method, params, state):
-    """Per run: every rule's chosen row, and each archived policy's expected metric."""
-    arch = state.archive
-    n = arch.theta.shape[1]
-    value = jax.jit(jax.vmap(lambda th, k: evaluate(env, method.policy, th, k, params,
-                                                    method.eval_rollouts).value))
-    metric = np.asarray(value(arch.theta, state.eval_key))            # (R, N)
-    keys = jax.vmap(streams)(state.key).score
-    u = jax.jit(jax.vmap(lambda a, k: champion.mean_behaviours(method, a, params, k)))(arch, keys)
+def scorer(env, method, params):
+    """A jitted ``state -> (picks, metric, tiebreak)`` for one setting (compiled once for
+    every snapshot): every rule's chosen row (R,), each archived policy's expected metric
+    (R, N), and the posterior rule's scores (R, N) that break the duel's ties."""
 
     def rules(ranking, ub):
         picks = {"held": ranking.best,
@@ -85,10 +76,17 @@ def score_archive(env, method, params, state):
         picks["fitted"] = archive_lib.scored_best(ranking, ub @ post.mean)
         return picks, ub @ post.mean
 
-    picks, tiebreak = jax.jit(jax.vmap(rules))(arch.ranking, u)
-    count = np.asarray(arch.ranking.count)
-    valid = np.arange(n)[None] < count[:, None]
-    return {k: np.asarray(v) for k, v in picks.items()}, metric, valid, np.asarray(tiebreak)
+    @jax.jit
+    def score(state):
+        arch = state.archive
+        metric = jax.vmap(lambda th, k: evaluate(env, method.policy, th, k, params,
+                                                 method.eval_rollouts).value)(arch.theta, state.eval_key)
+        keys = jax.vmap(streams)(state.key).score
+        u = jax.vmap(lambda a, k: champion.mean_behaviours(method, a, params, k))(arch, keys)
+        picks, tiebreak = jax.vmap(rules)(arch.ranking, u)
+        return picks, metric, tiebreak
+
+    return score
 
 
 def duel_pick(winner, loser, n_constraints, count, tiebreak):
@@ -127,15 +125,19 @@ def main(argv=None) -> int:
     for text in args.settings:
         t0 = time.perf_counter()
         env, params, expert = diagnosis.parse_setting(text)
-        method, snaps = snapshots(env, params, expert, runs=args.runs, queries=args.iterations,
-                                  seed=args.seed, at=set(args.at), options={"best": args.best})
+        method = paper.make_method("april", env, args.iterations, budget=200, expert=expert,
+                                   capacity=diagnosis.capacity_for(env), options={"best": args.best})
+        snaps = snapshots(method, params, runs=args.runs, queries=args.iterations, seed=args.seed,
+                          at=set(args.at))
+        score = scorer(env, method, params)
         op, limit = env.success_threshold()
         sign = 1.0 if op == "<" else -1.0                      # sign * metric: lower is better
         print(f"{text}: {args.runs} runs under best={args.best!r} ({time.perf_counter() - t0:.0f} s)",
               file=sys.stderr)
         for t in sorted(snaps):
-            picks, metric, valid, tiebreak = score_archive(env, method, params, snaps[t])
+            picks, metric, tiebreak = jax.tree.map(np.asarray, score(snaps[t]))
             r = snaps[t].archive.ranking
+            valid = np.arange(metric.shape[1])[None] < np.asarray(r.count)[:, None]
             picks["duel"] = duel_pick(np.asarray(r.winner), np.asarray(r.loser),
                                       np.asarray(r.n_constraints), np.asarray(r.count), tiebreak)
             runs = np.arange(metric.shape[0])
