@@ -6,7 +6,22 @@ cached on disk between runs (``APRIL_JAX_CACHE`` overrides the location).
 
 import os
 
-import jax
+# Compile flags for the suite (its time is mostly XLA compiling on a small CPU): XLA's classic
+# elemental emitters instead of its fusion emitters, and the LLVM module compiled in one part.
+# Measured on one cancer APRIL step (2 runs, 3 queries; the same values to the last bit): 124 s
+# of CPU to compile with XLA's defaults, 83 s with the classic emitters, 71 s with both (the split
+# into 32 parts only pays with idle cores, and pytest-xdist keeps both busy). They change how
+# the same operations are code-generated, not what they compute; the swarm's float32 results
+# move by rounding under them, so the golden run (tests/tools/test_golden.py) compiles in a
+# subprocess with the flags a user gets. Subprocesses inherit XLA_FLAGS; a test that sets its
+# own XLA_FLAGS starts from APRIL_TEST_XLA_FLAGS.
+SUITE_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false --xla_cpu_parallel_codegen_split_count=1"
+os.environ.setdefault("APRIL_USER_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+os.environ["APRIL_TEST_XLA_FLAGS"] = SUITE_XLA_FLAGS
+if "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {SUITE_XLA_FLAGS}".strip()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_numpy_rank_promotion", "raise")
 _cache = os.environ.get(

@@ -188,7 +188,7 @@ def test_two_processes_under_jax_distributed_give_the_one_process_results(tmp_pa
     script = _DISTRIBUTED.format(port=_free_port(), ck=str(tmp_path / "ck.npz"), out=str(tmp_path))
     env = _env()
     env["PYTHONPATH"] = os.path.dirname(os.path.abspath(__file__)) + os.pathsep + env["PYTHONPATH"]  # tiny_env
-    env.pop("XLA_FLAGS", None)  # one device per process
+    env["XLA_FLAGS"] = os.environ["APRIL_TEST_XLA_FLAGS"]  # one device per process (the suite's compile flags)
     procs = [subprocess.Popen([sys.executable, "-c", script, str(i)], env=env, cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for i in range(2)]

@@ -326,7 +326,7 @@ driver.drive(again, jax.random.key(2), Reach().default_params(), 3, 4, progress=
 assert driver.trace_count(again) == before, driver.trace_count(again)
 print("ok", one.value[:, -1])
 """
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2 " + os.environ["APRIL_TEST_XLA_FLAGS"],
                JAX_PLATFORMS="cpu",  # tiny_env in tests/, above this file; april_jax is installed
                PYTHONPATH=os.pathsep.join([os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                                            os.environ.get("PYTHONPATH", "")]))

@@ -76,7 +76,7 @@ def test_no_stall_on_two_host_devices():
             f(x + k).block_until_ready()
         print("done")
     """)
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2",
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2 " + os.environ["APRIL_TEST_XLA_FLAGS"],
            "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300, env=env, cwd=ROOT)

@@ -1,7 +1,8 @@
 """The golden run (tools/golden.py): today's code gives the committed numbers.
 
-A change that moves any result — a key, a rule, a solver tolerance — fails
-here, to be followed by ``python tools/golden.py --update`` and the
+The first test runs ``tools/golden.py`` in a subprocess under the XLA flags a user gets
+(the suite compiles with its own, tests/conftest.py). A change that moves any
+result — a key, a rule, a solver tolerance — fails here, to be followed by ``python tools/golden.py --update`` and the
 regeneration of the published results (``april reproduce --all``). The
 tolerance, float32 rounding on another CPU and no more, is justified in the
 tool's docstring; the second test checks that the comparison sees a move
@@ -17,6 +18,8 @@ first test is skipped, naming the platform, unless ``APRIL_GOLDEN_STRICT=1``
 
 import importlib.util
 import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -24,6 +27,7 @@ import pytest
 _spec = importlib.util.spec_from_file_location(
     "_tool_golden", os.path.join(os.path.dirname(__file__), "..", "..", "tools", "golden.py"))
 golden = importlib.util.module_from_spec(_spec)
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 _spec.loader.exec_module(golden)
 
 
@@ -35,8 +39,13 @@ def test_todays_code_gives_the_golden_numbers():
                     "(APRIL_GOLDEN_STRICT=1 compares anyway)")
     committed = golden.read()
     assert len(committed) >= len(golden.SETTINGS)  # every setting has at least its value column
-    problems = golden.compare(golden.compute(), committed)
-    assert problems == [], "\n".join(problems)
+    # In a subprocess with the XLA flags a user gets: the suite compiles with its own flags
+    # (tests/conftest.py), under which the swarm's numbers move by rounding.
+    env = {**os.environ, "XLA_FLAGS": os.environ.get("APRIL_USER_XLA_FLAGS", "")}
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "golden.py")], env=env, cwd=ROOT,
+                         capture_output=True, text=True, timeout=1800)
+    assert out.returncode == 0 and "today's code gives the golden numbers" in out.stdout, \
+        out.stdout + out.stderr[-4000:]
 
 
 def test_the_comparison_sees_a_move_and_lets_rounding_pass():
