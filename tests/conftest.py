@@ -119,17 +119,18 @@ def pytest_xdist_auto_num_workers(config):
     return max(1, min(cores, by_memory))
 
 
-# The modules of the longest total time, longest first, as the suite's compile log measured them
-# (docs/benchmarks.md, "Where the suite's time goes"; test_ranksvm after its shared shapes). Under
-# ``-n auto --dist loadfile`` a worker takes the next module as it frees up, so starting with
-# these keeps one long module from running alone at the end (longest-processing-time first);
-# a module not named keeps its place after them.
+# The modules of the longest total time, longest first, as the suite measured them (its 60 longest
+# tests summed by module, at commit 7e0287c: 833 passed in 3,188 s on two workers;
+# docs/benchmarks.md, "The test suite"). Under ``-n auto --dist loadfile --no-loadscope-reorder``
+# a worker takes the next module as it frees up, so starting with these keeps one long module
+# from running alone at the end (longest-processing-time first); the golden run goes first, its
+# one test (a subprocess) being the longest. A module not named keeps its place after them.
 _LONGEST_FIRST = (
-    "person/test_interactive.py", "envs/test_swarm.py", "tools/test_golden.py", "test_scale.py",
-    "methods/test_teachers.py", "ranking/test_criteria.py", "methods/test_loop.py",
-    "methods/test_remedies.py", "test_docs.py", "ranking/test_ranksvm.py", "core/test_keys.py",
-    "benchmarks/test_fig1.py", "envs/test_adapters.py", "ranking/test_ranksvm_scale.py",
-    "person/test_web.py",
+    "tools/test_golden.py", "ranking/test_criteria.py", "test_scale.py", "person/test_interactive.py",
+    "methods/test_loop.py", "methods/test_remedies.py", "methods/test_teachers.py", "test_docs.py",
+    "envs/test_swarm.py", "benchmarks/test_fig1.py", "ranking/test_ranksvm.py", "envs/test_adapters.py",
+    "core/test_keys.py", "methods/test_reask.py", "person/test_web.py", "studies/test_diagnosis.py",
+    "cli/test_cli.py", "person/test_web_browser.py", "methods/test_irl.py",
 )
 
 
