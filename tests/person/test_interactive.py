@@ -36,7 +36,12 @@ CONFIG = APRILConfig(es=ESConfig(budget=62))
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def _session(path, iterations=6, seed=3, **kw):
+# Every in-process session has the same archive (room for ITERATIONS answers), so the tests
+# share its compiled programs; a test that wants fewer answers passes ``run(iterations=k)``.
+ITERATIONS = 8
+
+
+def _session(path, iterations=ITERATIONS, seed=3, **kw):
     return ia.Session(ENV, PARAMS, str(path), seed=seed, iterations=iterations, config=CONFIG,
                       notify=kw.pop("notify", lambda m: None), **kw)
 
@@ -72,9 +77,9 @@ def test_a_session_with_an_emulated_expert_is_the_batched_run(tmp_path):
     # expert is run 0 of april_jax.run with the same seed. The session's three
     # jitted pieces and the run's one step are two programs: to float32
     # reordering (another answer or accepted offspring would move them by far more).
-    s = _session(tmp_path / "log.jsonl", iterations=8)
+    s = _session(tmp_path / "log.jsonl")
     assert s.run(ia.EmulatedAnswers(EmulatedExpert(ENV))) == "done"
-    res = april_jax.run(ENV, CONFIG, key=3, runs=1, iterations=8, progress=False)
+    res = april_jax.run(ENV, CONFIG, key=3, runs=1, iterations=ITERATIONS, progress=False)
     assert_close_f32(s.state.archive.theta, res.state.archive.theta)
     assert_close_f32(s.state.archive.ranking.alpha, res.state.archive.ranking.alpha)
     assert_close_f32(np.asarray([r["value"] for r in s.answers]), res.value[0])
@@ -90,8 +95,8 @@ def test_a_session_with_an_emulated_expert_is_the_batched_run(tmp_path):
 
 def test_terminal_expert_reasks_on_bad_keys_and_logs_every_answer(tmp_path):
     expert, out = _person("y\nmaybe\n\nN\nskip\nyes\n")
-    s = _session(tmp_path / "log.jsonl", iterations=4)
-    assert s.run(expert) == "done"
+    s = _session(tmp_path / "log.jsonl")
+    assert s.run(expert, iterations=4) == "done"
     text = out.getvalue()
     assert text.count("'maybe' is not an answer") == 1 and text.count("'' is not an answer") == 1
     assert text.count("--- query") == 4 and "query 4 of 4" in text
@@ -102,19 +107,20 @@ def test_terminal_expert_reasks_on_bad_keys_and_logs_every_answer(tmp_path):
 
 def test_quit_and_resume_is_the_uninterrupted_session(tmp_path):
     script = ["y", "n", "s", "y", "n", "n"]
-    whole = _session(tmp_path / "whole.jsonl", iterations=6)
+    whole = _session(tmp_path / "whole.jsonl")
     shown = []
-    whole.run(_person("\n".join(script) + "\n")[0], on_query=lambda q: shown.append(q.new.candidate))
+    whole.run(_person("\n".join(script) + "\n")[0], iterations=6,
+              on_query=lambda q: shown.append(q.new.candidate))
 
-    first = _session(tmp_path / "split.jsonl", iterations=6)
+    first = _session(tmp_path / "split.jsonl")
     assert first.run(_person("y\nn\ns\nq\n")[0]) == "quit"
     assert first.done == 3 and len(_records(tmp_path / "split.jsonl")) == 4
-    resumed = _session(tmp_path / "split.jsonl", iterations=6)
+    resumed = _session(tmp_path / "split.jsonl")
     assert resumed.done == 3
     _assert_same_state(resumed.state, first.state)  # same archive, bit for bit
     seen = []
-    assert resumed.run(_person("y\nn\nn\n")[0], on_query=lambda q: seen.append(q.new.candidate)) \
-        == "done"
+    assert resumed.run(_person("y\nn\nn\n")[0], iterations=6,
+                       on_query=lambda q: seen.append(q.new.candidate)) == "done"
     assert seen == shown[3:]  # the same next candidates
     _assert_same_state(resumed.state, whole.state)
     strip = lambda recs: [{k: v for k, v in r.items() if k not in ("time", "seconds", "created")}  # noqa: E731
@@ -123,15 +129,15 @@ def test_quit_and_resume_is_the_uninterrupted_session(tmp_path):
 
 
 def test_end_of_input_keeps_the_answers_given(tmp_path):
-    s = _session(tmp_path / "log.jsonl", iterations=5)
+    s = _session(tmp_path / "log.jsonl")
     with pytest.raises(EOFError):
         s.run(_person("n\ny\n")[0])
     assert [r["answer"] for r in _records(tmp_path / "log.jsonl")[1:]] == ["n", "y"]
-    assert _session(tmp_path / "log.jsonl", iterations=5).done == 2
+    assert _session(tmp_path / "log.jsonl").done == 2
 
 
 def test_skip_learns_nothing_but_moves_to_a_new_candidate(tmp_path):
-    s = _session(tmp_path / "log.jsonl", iterations=4)
+    s = _session(tmp_path / "log.jsonl")
     q1 = s.query()
     before = s.state
     s.answer(q1, "s")
@@ -151,7 +157,7 @@ def test_a_failed_write_changes_nothing_and_a_retry_logs_once(tmp_path, monkeypa
     from april_jax.person import log as plog
 
     path = tmp_path / "log.jsonl"
-    s = _session(path, iterations=3)
+    s = _session(path)
     s.answer(s.query(), "y")
     q = s.query()
     state, best, text = s.state, s.best, path.read_bytes()
@@ -170,15 +176,15 @@ def test_a_failed_write_changes_nothing_and_a_retry_logs_once(tmp_path, monkeypa
     monkeypatch.undo()
     rec = s.answer(q, "n")
     assert [r["iteration"] for r in _records(path)[1:]] == [1, 2] and rec["answer"] == "n"
-    whole = _session(tmp_path / "whole.jsonl", iterations=3)
+    whole = _session(tmp_path / "whole.jsonl")
     whole.answer(whole.query(), "y")
     whole.answer(whole.query(), "n")
     _assert_same_state(s.state, whole.state)  # the answer was applied once
-    _assert_same_state(_session(path, iterations=3).state, s.state)
+    _assert_same_state(_session(path).state, s.state)
 
 
 def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
-    s = _session(tmp_path / "log.jsonl", iterations=8)
+    s = _session(tmp_path / "log.jsonl")
     s.run(ia.EmulatedAnswers(EmulatedExpert(ENV)))
     rep = ia.replay(str(tmp_path / "log.jsonl"), env=ENV, params=PARAMS, config=CONFIG)
     _assert_same_state(rep.session.state, s.state)
@@ -215,8 +221,8 @@ def test_replay_rebuilds_the_archive_and_the_learned_utility(tmp_path):
 
 
 def test_replay_with_a_flipping_expert_disagrees_every_time(tmp_path):
-    s = _session(tmp_path / "log.jsonl", iterations=5)
-    s.run(ia.EmulatedAnswers(NoisyExpert(ENV, 1.0), name="flip=1"))
+    s = _session(tmp_path / "log.jsonl")
+    s.run(ia.EmulatedAnswers(NoisyExpert(ENV, 1.0), name="flip=1"), iterations=5)
     rep = ia.replay(str(tmp_path / "log.jsonl"), env=ENV, params=PARAMS, config=CONFIG)
     assert rep.agreement == 0.0
 
@@ -225,12 +231,12 @@ def test_replay_with_a_flipping_expert_disagrees_every_time(tmp_path):
 
 def test_a_corrupted_last_line_is_moved_aside_and_earlier_answers_kept(tmp_path):
     path = tmp_path / "log.jsonl"
-    s = _session(path, iterations=5)
+    s = _session(path)
     s.run(_person("y\nn\nq\n")[0])
     with open(path, "a") as f:
         f.write('{"type": "answer", "iteration": 3, "ans')
     messages = []
-    resumed = _session(path, iterations=5, notify=messages.append)
+    resumed = _session(path, notify=messages.append)
     assert resumed.done == 2
     _assert_same_state(resumed.state, s.state)
     assert len(messages) == 1 and "line 4" in messages[0] and "2 answer(s)" in messages[0]
@@ -242,12 +248,12 @@ def test_a_corrupted_last_line_is_moved_aside_and_earlier_answers_kept(tmp_path)
 
 def test_a_corrupted_middle_line_is_an_error_naming_it(tmp_path):
     path = tmp_path / "log.jsonl"
-    _session(path, iterations=4).run(_person("y\nn\nq\n")[0])
+    _session(path).run(_person("y\nn\nq\n")[0])
     lines = path.read_text().splitlines()
     lines[1] = lines[1][:40]
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(ia.LogError, match="line 2"):
-        _session(path, iterations=4)
+        _session(path)
     lines[1] = json.dumps({**json.loads(lines[2]), "iteration": 1, "answer": "maybe"})
     path.write_text("\n".join(lines) + "\n")
     with pytest.raises(ia.LogError, match="answer must be one of"):
@@ -256,17 +262,17 @@ def test_a_corrupted_middle_line_is_an_error_naming_it(tmp_path):
 
 def test_a_log_of_another_session_is_refused(tmp_path):
     path = tmp_path / "log.jsonl"
-    _session(path, iterations=3).run(_person("y\nq\n")[0])
+    _session(path).run(_person("y\nq\n")[0])
     with pytest.raises(ia.LogError, match="seed"):
-        _session(path, iterations=3, seed=4)
+        _session(path, seed=4)
     with pytest.raises(ia.LogError, match="config"):
-        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
+        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=ITERATIONS,
                    config=APRILConfig(es=ESConfig(budget=82)))
     recs = _records(path)
     recs[1]["theta"][0] += 1.0
     path.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
     with pytest.raises(ia.LogError, match="candidate id"):
-        _session(path, iterations=3)
+        _session(path)
 
 
 def test_bad_arguments_are_named():
@@ -314,10 +320,10 @@ def test_text_plot_puts_marks_on_their_rows():
 
 
 def test_the_view_shows_both_outcomes_and_a_plot_per_coordinate(tmp_path):
-    s = _session(tmp_path / "log.jsonl", iterations=3)
+    s = _session(tmp_path / "log.jsonl")
     q = s.query()
     text = ia.render(q)
-    assert "query 1 of 3" in text and text.count("distance") == 1
+    assert f"query 1 of {ITERATIONS}" in text and text.count("distance") == 1
     assert text.count("sensorimotor[") == ENV.sensorimotor_dim
     assert q.new.candidate in text and s.best.candidate in text
 
@@ -457,14 +463,14 @@ def test_a_log_from_before_the_best_rule_still_resumes(tmp_path):
     it: they were written under ``best='last_winner'`` and resume under it,
     and only under it."""
     path = tmp_path / "log.jsonl"
-    _session(path, iterations=3).run(_person("y\nq\n")[0])
+    _session(path).run(_person("y\nq\n")[0])
     recs = _records(path)
     assert ", best='last_winner'" in recs[0]["config"]
     recs[0]["config"] = recs[0]["config"].replace(", best='last_winner'", "")
     path.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
-    assert _session(path, iterations=3).done == 1
+    assert _session(path).done == 1
     with pytest.raises(ia.LogError, match="config"):
-        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
+        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=ITERATIONS,
                    config=dataclasses.replace(CONFIG, best="utility"))
     # Nor did logs from before issue 28's options carry those (their defaults then).
     later = (", best_rollouts=None, champion='stored', promotion='answer', promotion_alpha=0.1,"
@@ -472,9 +478,9 @@ def test_a_log_from_before_the_best_rule_still_resumes(tmp_path):
     assert later in recs[0]["config"]
     recs[0]["config"] = recs[0]["config"].replace(later, "")
     path.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
-    assert _session(path, iterations=3).done == 1
+    assert _session(path).done == 1
     with pytest.raises(ia.LogError, match="config"):
-        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=3,
+        ia.Session(ENV, PARAMS, str(path), seed=3, iterations=ITERATIONS,
                    config=dataclasses.replace(CONFIG, bayes_factor=20.0))
 
 
