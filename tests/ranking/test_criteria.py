@@ -80,17 +80,18 @@ def test_aeus_active_ranking_beats_random_choice():
         w, pool, first = problem(key)
         r = A.add(A.init_ranking(comparisons + 1, dim), pool[first], jnp.bool_(False))
         queried = jnp.zeros(pool_size, bool).at[first].set(True)
-        best = first
-        for i in range(comparisons):
+
+        def compare(i, carry):  # a loop, not unrolled: one AEUS program, not `comparisons` copies
+            r, queried, best = carry
             if use_aeus:
                 score = criteria.aeus(r, pool[:, None, :]).value
             else:
                 score = jax.random.uniform(jax.random.fold_in(key, i), (pool_size,))
             idx = jnp.argmax(jnp.where(queried, -jnp.inf, score))
             wins = pool[idx] @ w > pool[best] @ w
-            r = A.add(r, pool[idx], wins)
-            best = jnp.where(wins, idx, best)
-            queried = queried.at[idx].set(True)
+            return A.add(r, pool[idx], wins), queried.at[idx].set(True), jnp.where(wins, idx, best)
+
+        _, _, best = jax.lax.fori_loop(0, comparisons, compare, (r, queried, first))
         return (pool[best] @ w) / jnp.max(pool @ w)
 
     keys = jax.random.split(jax.random.key(0), runs)
