@@ -8,8 +8,8 @@ import os
 
 # Compile flags for the suite (its time is mostly XLA compiling on a small CPU): XLA's classic
 # elemental emitters instead of its fusion emitters, and the LLVM module compiled in one part.
-# Measured on one cancer APRIL step (2 runs, 3 queries; the same values to the last bit): 124 s
-# of CPU to compile with XLA's defaults, 83 s with the classic emitters, 71 s with both (the split
+# benchmarks/speed/compile_flags.py measures them on one cancer APRIL step (docs/benchmarks.md,
+# "The test suite": a quarter less CPU to compile, the same values to the last bit; the split
 # into 32 parts only pays with idle cores, and pytest-xdist keeps both busy). They change how
 # the same operations are code-generated, not what they compute; the swarm's float32 results
 # move by rounding under them, so the golden run (tests/tools/test_golden.py) compiles in a
