@@ -9,8 +9,9 @@ import os
 # Compile flags for the suite (its time is mostly XLA compiling on a small CPU): XLA's classic
 # elemental emitters instead of its fusion emitters, and the LLVM module compiled in one part.
 # benchmarks/speed/compile_flags.py measures them on one cancer APRIL step (docs/benchmarks.md,
-# "The test suite": a quarter less CPU to compile, the same values to the last bit; the split
-# into 32 parts only pays with idle cores, and pytest-xdist keeps both busy). They change how
+# "The test suite": a quarter less CPU to compile, all of it from the classic emitters, the same
+# values to the last bit; the one-part flag saved no CPU there and stays because the suite's
+# measured run used it). They change how
 # the same operations are code-generated, not what they compute; the swarm's float32 results
 # move by rounding under them, so the golden run (tests/tools/test_golden.py) compiles in a
 # subprocess with the flags a user gets. Subprocesses inherit XLA_FLAGS; a test that sets its

@@ -1,11 +1,11 @@
 """The golden run (tools/golden.py): today's code gives the committed numbers.
 
-The first test runs ``tools/golden.py`` in a subprocess under the XLA flags a user gets
-(the suite compiles with its own, tests/conftest.py). A change that moves any
-result — a key, a rule, a solver tolerance — fails here, to be followed by ``python tools/golden.py --update`` and the
-regeneration of the published results (``april reproduce --all``). The
-tolerance, float32 rounding on another CPU and no more, is justified in the
-tool's docstring; the second test checks that the comparison sees a move
+The first test runs ``tools/golden.py`` in a subprocess under the XLA flags a
+user gets (the suite compiles with its own, tests/conftest.py). A change that
+moves any result — a key, a rule, a solver tolerance — fails here, to be
+followed by ``python tools/golden.py --update`` and the regeneration of the
+published results (``april reproduce --all``). The tolerance, float32 rounding
+on another CPU and no more, is justified in the tool's docstring; the second test checks that the comparison sees a move
 just beyond it and lets rounding pass.
 
 The golden numbers are exact on the platforms that reproduced them
@@ -27,8 +27,8 @@ import pytest
 _spec = importlib.util.spec_from_file_location(
     "_tool_golden", os.path.join(os.path.dirname(__file__), "..", "..", "tools", "golden.py"))
 golden = importlib.util.module_from_spec(_spec)
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 _spec.loader.exec_module(golden)
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..")
 
 
 def test_todays_code_gives_the_golden_numbers():
