@@ -4,15 +4,17 @@
 
 For each set of ``XLA_FLAGS`` (XLA's defaults; its classic emitters,
 ``--xla_cpu_use_fusion_emitters=false``; those and the LLVM module compiled in
-one part, ``--xla_cpu_parallel_codegen_split_count=1``, the test suite's flags,
-tests/conftest.py), a fresh Python process with no compile cache runs
+one part, ``--xla_cpu_parallel_codegen_split_count=1``; those and LLVM's
+optimisation level 0, ``--xla_backend_optimization_level=0``, the test suite's
+flags, tests/conftest.py), a fresh Python process with no compile cache runs
 ``april_jax.run`` twice on the same shapes (keys 0 and 1) and prints:
 
 - the process's CPU time (user + system) at the end, nearly all of it the first
   call's compiling: the share that counts when every core is busy, as under
   pytest-xdist;
 - the wall time of the first call (compile + run) and of the second (run only);
-- whether the values equal XLA's defaults' to the last bit.
+- whether the values equal XLA's defaults' to the last bit, and if not, the
+  largest relative difference.
 
 Run it on a quiet machine: wall times move with what else runs, CPU times less.
 """
@@ -26,8 +28,11 @@ import sys
 FLAG_SETS = (
     ("XLA's defaults", ""),
     ("classic emitters", "--xla_cpu_use_fusion_emitters=false"),
-    ("classic emitters, one LLVM part (the suite's)",
+    ("classic emitters, one LLVM part",
      "--xla_cpu_use_fusion_emitters=false --xla_cpu_parallel_codegen_split_count=1"),
+    ("those and LLVM at level 0 (the suite's)",
+     "--xla_cpu_use_fusion_emitters=false --xla_cpu_parallel_codegen_split_count=1"
+     " --xla_backend_optimization_level=0"),
 )
 
 _CHILD = """
@@ -44,6 +49,13 @@ ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"cpu": ru.ru_utime + ru.ru_stime, "first": first, "second": second,
                   "values": [a.value.tolist(), b.value.tolist()]}))
 """
+
+
+def _max_rel(a, b):
+    """The largest |a − b| / max(|b|, 1e-30) over two nested lists of floats."""
+    import numpy as np
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), 1e-30)))
 
 
 def main(argv=None):
@@ -68,7 +80,8 @@ def main(argv=None):
             return 1
         r = json.loads(out.stdout.strip().splitlines()[-1])
         base = r["values"] if base is None else base
-        same = "the same values" if r["values"] == base else "values DIFFER from XLA's defaults'"
+        same = "the same values" if r["values"] == base else (
+            f"values differ from XLA's defaults' by up to {_max_rel(r['values'], base):.1e} (relative)")
         print(f"  {label:48s} CPU {r['cpu']:6.1f} s; first call {r['first']:6.1f} s, "
               f"second {r['second']:5.2f} s; {same}")
     return 0
