@@ -13,8 +13,8 @@ import os
 # less CPU and the same values to the last bit; level 0 takes a third or more off the rest, and
 # its code runs several times slower and rounds differently (float32 values move in their last
 # bits), which the suite's tests allow: they compare within one program, or across programs
-# within a float32 tolerance. The one-part flag saved no CPU there and stays because the
-# suite's measured runs used it. They are the suite's flags, not the library's: the golden run
+# within a float32 tolerance. The one-part flag measured neutral (test_loop.py, the same page)
+# and stays because the suite's measured runs used it. They are the suite's flags, not the library's: the golden run
 # (tests/tools/test_golden.py) compiles in a subprocess with the flags a user gets.
 # Subprocesses inherit XLA_FLAGS; a test that sets its own XLA_FLAGS starts from
 # APRIL_TEST_XLA_FLAGS.

@@ -5,8 +5,9 @@ user gets (the suite compiles with its own, tests/conftest.py). A change that
 moves any result — a key, a rule, a solver tolerance — fails here, to be
 followed by ``python tools/golden.py --update`` and the regeneration of the
 published results (``april reproduce --all``). The tolerance, float32 rounding
-on another CPU and no more, is justified in the tool's docstring; the second test checks that the comparison sees a move
-just beyond it and lets rounding pass.
+on another CPU and no more, is justified in the tool's docstring; the second
+test checks that the comparison sees a move just beyond it and lets rounding
+pass.
 
 The golden numbers are exact on the platforms that reproduced them
 (tests/golden/platforms.json: CPU model, vector instruction sets, jax and
