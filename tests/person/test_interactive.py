@@ -358,7 +358,23 @@ def _cli(args, stdin="", timeout=300):
                           timeout=timeout, env=_env(), cwd=ROOT)
 
 
-def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
+def _main(capsys, args):
+    """``april ARGS`` in this process: its exit status (argparse's refusals exit)."""
+    from april_jax import cli
+
+    capsys.readouterr()
+    kept = {k: getattr(jax.config, k) for k in (  # the CLI sets the compile cache's options
+        "jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")}
+    try:
+        return cli.main(args)
+    except SystemExit as e:
+        return e.code
+    finally:
+        for k, v in kept.items():
+            jax.config.update(k, v)
+
+
+def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path, capsys):
     log = str(tmp_path / "mc.jsonl")
     # Sized for 4 answers from the start, so the resumed process runs the programs this
     # one compiled (the compile cache); the archive's growth on resume is the tie part's.
@@ -378,18 +394,21 @@ def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path):
     assert "4 answers (1 y, 1 n, 1 equal, 1 skipped)" in r.stdout
     assert json.loads((tmp_path / "summary.json").read_text())["counts"] == {
         "y": 1, "n": 1, "e": 1, "s": 1}
-    r = _cli(MC + ["--log", log, "--seed", "1"])
-    assert r.returncode == 2 and "seed" in r.stderr and "Traceback" not in r.stderr
-    r = _cli(["interactive", "--env", "mountain_car", "--log", log, "--expert", "flip=2"])
-    assert r.returncode == 2 and "must be a number in [0, 1]" in r.stderr
+    # The refusals, in this process (the console script's own entry point, as a
+    # process would call it: each exits 2 before anything compiles).
+    assert _main(capsys, MC + ["--log", log, "--seed", "1"]) == 2
+    assert "seed" in capsys.readouterr().err
+    assert _main(capsys, ["interactive", "--env", "mountain_car", "--log", log, "--expert", "flip=2"]) == 2
+    assert "must be a number in [0, 1]" in capsys.readouterr().err
     fresh = str(tmp_path / "myopic.jsonl")
-    r = _cli(["interactive", "--env", "mountain_car", "--log", fresh, "--expert", "gamma=0.9"])
-    assert r.returncode == 2 and "gamma < 1 (Myopic)" in r.stderr and "april run" in r.stderr
+    assert _main(capsys, ["interactive", "--env", "mountain_car", "--log", fresh, "--expert", "gamma=0.9"]) == 2
+    err = capsys.readouterr().err
+    assert "gamma < 1 (Myopic)" in err and "april run" in err
     assert not os.path.exists(fresh)  # refused before any session (or log) exists
-    r = _cli(MC + ["--log", log, "--equal", "tie"])  # the log was written under skip
-    assert r.returncode == 2 and "equal='tie'" in r.stderr and "Traceback" not in r.stderr
-    r = _cli(MC + ["--log", log, "--equal", "half"])
-    assert r.returncode == 2 and "invalid choice: 'half'" in r.stderr
+    assert _main(capsys, MC + ["--log", log, "--equal", "tie"]) == 2  # the log was written under skip
+    assert "equal='tie'" in capsys.readouterr().err
+    assert _main(capsys, MC + ["--log", log, "--equal", "half"]) == 2
+    assert "invalid choice: 'half'" in capsys.readouterr().err
 
     # --equal tie is logged, and the same session resumes without the flag
     tie = str(tmp_path / "tie.jsonl")
