@@ -76,7 +76,11 @@ def test_no_stall_on_two_host_devices():
             f(x + k).block_until_ready()
         print("done")
     """)
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2 " + os.environ["APRIL_TEST_XLA_FLAGS"],
+    # Under the XLA flags a user has: the program a user gets is the one to check, and the
+    # suite's own flags (tests/conftest.py) build slower code, which is this check's cost
+    # (docs/benchmarks.md, "The test suite").
+    user = os.environ.get("APRIL_USER_XLA_FLAGS", "")
+    env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count=2 {user}".strip(),
            "JAX_PLATFORMS": "cpu"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300, env=env, cwd=ROOT)
