@@ -89,11 +89,12 @@ def test_bad_configuration_is_named_before_anything_compiles(make, match):
 
 def test_a_checkpoint_of_another_configuration_is_refused_before_compiling(tmp_path):
     path = str(tmp_path / "ck.npz")
-    april_jax.run(ENV, CONFIG, key=0, runs=1, iterations=2, checkpoint=path, progress=False)
+    # The shape of the one-process run of the two-process test below: one program for both.
+    april_jax.run(ENV, CONFIG, key=0, runs=3, iterations=4, checkpoint=path, progress=False)
     other = APRILConfig(es=ESConfig(budget=62))
     with no_compile():
         with pytest.raises(ValueError, match="written by another configuration"):
-            april_jax.run(ENV, other, key=0, runs=1, iterations=2, checkpoint=path,
+            april_jax.run(ENV, other, key=0, runs=3, iterations=4, checkpoint=path,
                           resume=True, progress=False)
 
 
