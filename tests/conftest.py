@@ -6,16 +6,17 @@ cached on disk between runs (``APRIL_JAX_CACHE`` overrides the location).
 
 import os
 
-# Compile flags for the suite (its time is mostly XLA compiling on a small CPU): XLA's classic
+# Compile flags for the suite (much of its time is XLA compiling on a small CPU): XLA's classic
 # elemental emitters instead of its fusion emitters, the LLVM module compiled in one part, and
 # LLVM's optimisation level 0. benchmarks/speed/compile_flags.py measures them on one cancer
 # APRIL step (docs/benchmarks.md, "The test suite"): the classic emitters compile with a quarter
 # less CPU and the same values to the last bit; level 0 takes a third or more off the rest, and
 # its code runs several times slower and rounds differently (float32 values move in their last
 # bits), which the suite's tests allow: they compare within one program, or across programs
-# within a float32 tolerance. The one-part flag measured neutral (test_loop.py, the same page)
-# and stays because the suite's measured runs used it. They are the suite's flags, not the library's: the golden run
-# (tests/tools/test_golden.py) compiles in a subprocess with the flags a user gets.
+# within a float32 tolerance. The one-part flag measured neutral (test_loop.py, the same
+# page) and stays because the suite's measured runs used it. They are the suite's flags, not
+# the library's: the golden run (tests/tools/test_golden.py) compiles in a subprocess with
+# the flags a user gets.
 # Subprocesses inherit XLA_FLAGS; a test that sets its own XLA_FLAGS starts from
 # APRIL_TEST_XLA_FLAGS.
 SUITE_XLA_FLAGS = ("--xla_cpu_use_fusion_emitters=false --xla_cpu_parallel_codegen_split_count=1"

@@ -363,15 +363,10 @@ def _main(capsys, args):
     from april_jax import cli
 
     capsys.readouterr()
-    kept = {k: getattr(jax.config, k) for k in (  # the CLI sets the compile cache's options
-        "jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")}
     try:
         return cli.main(args)
     except SystemExit as e:
         return e.code
-    finally:
-        for k, v in kept.items():
-            jax.config.update(k, v)
 
 
 def test_cli_piped_session_resume_end_of_input_and_replay(tmp_path, capsys):
